@@ -187,39 +187,52 @@ def cast_ray(
     blocked, so the map's edge behaves like a wall. The emulator's sonar and the agent's
     virtual sonar both use this one function.
     """
-    ux, uy = bearing_vector(bearing_deg)
-    ox, oy = origin
-    end = (ox + ux * max_range, oy + uy * max_range)
     rows, cols = blocked.shape
-    for t0, _t1, (r, c) in segment_pieces(origin, end):
+    for t0, _t1, (r, c) in segment_pieces(origin, _along(origin, bearing_deg, max_range)):
         if not (0 <= r < rows and 0 <= c < cols) or blocked[r, c]:
             return t0 * max_range
     return max_range
 
 
 def ray_cells(
-    origin: tuple[float, float], bearing_deg: float, distance: float, max_range: float
+    origin: tuple[float, float],
+    bearing_deg: float,
+    distance: float,
+    max_range: float,
+    tolerance: float = 1e-6,
 ) -> tuple[list[Cell], Cell | None]:
     """Turn one range reading into cells: those seen free, and the cell hit (if any).
 
-    A reading shorter than ``max_range`` ends in an obstacle: the cell just beyond the
-    measured distance is the hit. Cells the ray passed through before it are free. A
-    reading at (or beyond) max range saw no obstacle, so every cell it crossed is free.
-    Cells the ray only touched for less than a millimetre-scale sliver are not claimed.
+    Obstacles fill whole cells, so an echo comes from a cell boundary: the hit is the cell
+    entered at the boundary crossing nearest the measured distance, if one lies within
+    ``tolerance`` (grid units; it absorbs range quantisation and pose error), else the cell at
+    ``distance + tolerance``. Snapping to the boundary keeps a ray that clips an obstacle's
+    corner from blaming the free cell beside it. Cells crossed before the hit are free. A
+    reading at max range saw nothing, so every cell it crossed is free.
     """
-    hit_range = distance < max_range - 1e-9
-    length = min(distance, max_range)
+    if distance >= max_range - 1e-9:
+        pieces = segment_pieces(origin, _along(origin, bearing_deg, max_range))
+        return _distinct(cell for t0, t1, cell in pieces if (t1 - t0) * max_range > 1e-6), None
+    reach = distance + tolerance
+    pieces = segment_pieces(origin, _along(origin, bearing_deg, reach))
+    best = min(range(1, len(pieces)), key=lambda i: abs(pieces[i][0] * reach - distance), default=None)
+    if best is not None and abs(pieces[best][0] * reach - distance) <= tolerance:
+        hit_index = best
+    else:
+        hit_index = len(pieces) - 1
+    free = _distinct(cell for t0, t1, cell in pieces[:hit_index] if (t1 - t0) * reach > 1e-6)
+    hit = pieces[hit_index][2]
+    return [c for c in free if c != hit], hit
+
+
+def _along(origin: tuple[float, float], bearing_deg: float, length: float) -> tuple[float, float]:
     ux, uy = bearing_vector(bearing_deg)
-    ox, oy = origin
-    reach = length + (1e-6 if hit_range else 0.0)
-    end = (ox + ux * reach, oy + uy * reach)
-    pieces = segment_pieces(origin, end)
-    free: list[Cell] = []
-    hit: Cell | None = None
-    for t0, t1, cell in pieces:
-        if hit_range and t1 * reach > length + 5e-7:
-            hit = cell
-            break
-        if (t1 - t0) * reach > 1e-6 and (not free or free[-1] != cell):
-            free.append(cell)
-    return free, hit
+    return origin[0] + ux * length, origin[1] + uy * length
+
+
+def _distinct(cells) -> list[Cell]:
+    out: list[Cell] = []
+    for cell in cells:
+        if not out or out[-1] != cell:
+            out.append(cell)
+    return out

@@ -97,3 +97,19 @@ def test_ray_never_reports_an_obstacle_as_free(bearing, max_range, seed):
     if hit is not None and 0 <= hit[0] < 12 and 0 <= hit[1] < 12:
         assert g[hit]
     assert 0.0 <= d <= max_range and not math.isnan(d)
+
+
+@given(st.floats(0, 359.9), st.integers(0, 2**31 - 1), st.floats(-0.005, 0.005))
+def test_quantised_echo_still_blames_the_right_cell(bearing, seed, error):
+    """A centimetre-rounded echo (as MAVLink carries it) must not mark a free cell blocked."""
+    rng = np.random.default_rng(seed)
+    g = rng.random((14, 14)) < 0.3
+    g[7, 7] = False
+    origin = cell_centre((7, 7))
+    d = cast_ray(g, origin, bearing, 5.0)
+    if d >= 5.0:
+        return
+    free, hit = ray_cells(origin, bearing, max(d + error, 0.0), 5.0, tolerance=0.02)
+    assert all(not g[c] for c in free if 0 <= c[0] < 14 and 0 <= c[1] < 14)
+    if 0 <= hit[0] < 14 and 0 <= hit[1] < 14:
+        assert g[hit]

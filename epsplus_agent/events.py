@@ -1,0 +1,54 @@
+"""The decision log: one JSON object per line, flushed as it is written.
+
+Every decision the agent takes (waypoint chosen, re-plan, retreat, advance, upload, fault
+flagged) goes here with the reason, so a run can be audited after the fact. Lines are
+flushed at once: a crash loses at most the line being written, and a torn last line does
+not stop :func:`read_events` from reading everything before it.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Iterator
+
+
+class EventLog:
+    def __init__(self, path: str | Path | None, clock=time.time) -> None:
+        self._file = open(path, "a", encoding="utf-8") if path else None
+        self._clock = clock
+        self.counts: dict[str, int] = {}
+
+    def emit(self, kind: str, **fields: Any) -> dict:
+        record = {"t": round(self._clock(), 3), "event": kind, **{k: _plain(v) for k, v in fields.items()}}
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        if self._file:
+            self._file.write(json.dumps(record, separators=(",", ":")) + "\n")
+            self._file.flush()
+        return record
+
+    def close(self) -> None:
+        if self._file:
+            self._file.close()
+            self._file = None
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "item"):  # numpy scalars
+        return value.item()
+    return value
+
+
+def read_events(path: str | Path) -> Iterator[dict]:
+    """Events from a log, skipping a torn final line."""
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            try:
+                yield json.loads(line)
+            except json.JSONDecodeError:
+                continue

@@ -1,0 +1,128 @@
+"""Turn planner steps into an autopilot mission: home, speed changes, waypoints, fail-safe tail.
+
+Every mission the agent uploads has the same shape::
+
+    0  home placeholder (ArduPilot overwrites it)
+    1  DO_CHANGE_SPEED  (coverage or transit speed)
+    2… NAV_WAYPOINT     (the planned leg, collinear runs merged into one waypoint)
+    …  DO_CHANGE_SPEED  (transit speed)
+    …  NAV_WAYPOINT     (the way home: the fail-safe tail, ending on the dock)
+
+The tail is what makes the mission safe if the agent dies or the link drops: the vehicle
+finishes the leg, flies home by itself and holds on the dock, where it recharges. The agent
+replaces the mission before the vehicle reaches the tail while all is well.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from .geometry import Cell, GeoFrame, GridFrame
+from .link.mission_protocol import MissionItem
+
+COVERAGE = "coverage"
+TRANSIT = ("advance", "retreat")
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One mission waypoint: a cell, the segment kind that leads to it, and its step index."""
+
+    cell: Cell
+    segment: str
+    step: int  # index of the planner step this waypoint completes (-1 for tail points)
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """How the local plan maps onto the vehicle: frames, depth and speeds."""
+
+    grid: GridFrame
+    geo: GeoFrame
+    depth_m: float = 2.0
+    coverage_speed: float = 0.5
+    transit_speed: float = 1.0
+
+    def speed_for(self, segment: str) -> float:
+        return self.coverage_speed if segment == COVERAGE else self.transit_speed
+
+
+def merge_collinear(points: Sequence[Waypoint]) -> list[Waypoint]:
+    """Drop interior points of straight runs of the same segment kind.
+
+    A straight run of coverage cells becomes one leg, so the vehicle does not slow down at
+    every cell. The end of each run is kept: it is where the vehicle turns.
+    """
+    out: list[Waypoint] = []
+    for p in points:
+        if len(out) >= 2 and _collinear(out[-2], out[-1], p) and out[-1].segment == p.segment:
+            out[-1] = p
+        else:
+            out.append(p)
+    return out
+
+
+def _collinear(a: Waypoint, b: Waypoint, c: Waypoint) -> bool:
+    (r0, c0), (r1, c1), (r2, c2) = a.cell, b.cell, c.cell
+    d1, d2 = (r1 - r0, c1 - c0), (r2 - r1, c2 - c1)
+    same_direction = d1[0] * d2[0] + d1[1] * d2[1] > 0
+    return d1[0] * d2[1] - d1[1] * d2[0] == 0 and same_direction
+
+
+@dataclass(frozen=True)
+class Mission:
+    """Items as uploaded, and which waypoint each NAV_WAYPOINT seq stands for."""
+
+    items: list[MissionItem]
+    waypoints: dict[int, Waypoint]
+
+    @property
+    def tail_start(self) -> int:
+        """First seq of the fail-safe tail (len(items) if the leg itself ends at the dock)."""
+        tail = [seq for seq, wp in self.waypoints.items() if wp.step < 0]
+        return min(tail) if tail else len(self.items)
+
+
+def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Cell]) -> Mission:
+    """Mission for a leg followed by the fail-safe way home (``tail``, ending at the dock)."""
+    points = merge_collinear(list(leg)) + merge_collinear([Waypoint(c, "retreat", -1) for c in tail])
+    items = [_home_item(spec)]
+    waypoints: dict[int, Waypoint] = {}
+    speed = None
+    for p in points:
+        wanted = spec.speed_for(p.segment)
+        if wanted != speed:
+            items.append(_speed_item(len(items), wanted))
+            speed = wanted
+        waypoints[len(items)] = p
+        items.append(_waypoint_item(spec, len(items), p.cell))
+    return Mission(items, waypoints)
+
+
+def _home_item(spec: MissionSpec) -> MissionItem:
+    lat, lon = spec.geo.to_global(*spec.grid.cell_to_local(spec.grid.dock))
+    return _item(0, mavlink.MAV_CMD_NAV_WAYPOINT, x=_e7(lat), y=_e7(lon), z=0.0, frame=mavlink.MAV_FRAME_GLOBAL_INT)
+
+
+def _speed_item(seq: int, speed: float) -> MissionItem:
+    # param1 speed type 1 = ground speed (ArduPilot treats 0 and 1 alike for Sub); param3 -1 = no throttle change.
+    return _item(seq, mavlink.MAV_CMD_DO_CHANGE_SPEED, p1=1.0, p2=float(speed), p3=-1.0,
+                 frame=mavlink.MAV_FRAME_MISSION)
+
+
+def _waypoint_item(spec: MissionSpec, seq: int, cell: Cell) -> MissionItem:
+    lat, lon = spec.geo.to_global(*spec.grid.cell_to_local(cell))
+    return _item(seq, mavlink.MAV_CMD_NAV_WAYPOINT, x=_e7(lat), y=_e7(lon), z=-abs(spec.depth_m),
+                 frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+
+def _item(seq: int, command: int, *, frame: int, p1: float = 0.0, p2: float = 0.0, p3: float = 0.0,
+          x: int = 0, y: int = 0, z: float = 0.0) -> MissionItem:
+    return MissionItem(seq=seq, frame=frame, command=command, current=0, autocontinue=1,
+                       param1=p1, param2=p2, param3=p3, param4=0.0, x=x, y=y, z=z)
+
+
+def _e7(deg: float) -> int:
+    return int(round(deg * 1e7))
