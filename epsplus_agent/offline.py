@@ -1,0 +1,124 @@
+"""Offline harness: run the planner against a ground-truth map with the simulated sonar.
+
+The vehicle follows every step exactly; the sonar senses at the dock before the first
+decision and at every step's cell. Outputs are plain dicts (trajectory and summary) so the
+command line, the tests and the benchmarks share them.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .planner.energy import EnergyModel
+from .planner.epsplus import EpsilonStarPlus, PlannerConfig, Step
+from .planner.grid import E
+from .planner.sensing import SimulatedSonar
+from .world import GridMap
+
+
+@dataclass
+class RunResult:
+    steps: list[Step]
+    planner: EpsilonStarPlus
+    decision_ms: list[float] = field(default_factory=list)
+    observe_ms: list[float] = field(default_factory=list)
+
+
+def run(world: GridMap, energy: EnergyModel = EnergyModel(), sensor_range_m: float = 5.0,
+        beams: int = 72, strategy: str = "epsplus", max_steps: int | None = None,
+        **planner_options) -> RunResult:
+    """Cover ``world`` from its dock; stops at the planner's end (or ``max_steps``, a safety net)."""
+    cfg = PlannerConfig(shape=world.shape, dock=world.dock, cell_m=world.cell_m, energy=energy,
+                        strategy=strategy, **planner_options)
+    planner = EpsilonStarPlus(cfg)
+    sonar = SimulatedSonar(world.blocked, sensor_range_m / world.cell_m, beams)
+    limit = max_steps if max_steps is not None else 50 * world.blocked.size + 1000
+    result = RunResult([], planner)
+    _sense(planner, sonar, world.dock, result)
+    while len(result.steps) < limit:
+        t0 = time.perf_counter()
+        step = planner.next_step()
+        result.decision_ms.append((time.perf_counter() - t0) * 1e3)
+        if step is None:
+            break
+        result.steps.append(step)
+        _sense(planner, sonar, step.cell, result)
+        if planner.needs_recharge:
+            planner.recharge()
+    else:
+        raise RuntimeError(f"planner did not finish within {limit} steps")
+    return result
+
+
+def _sense(planner: EpsilonStarPlus, sonar: SimulatedSonar, cell, result: RunResult) -> None:
+    obs = sonar.sense(cell)
+    t0 = time.perf_counter()
+    planner.observe(obs.free, obs.obstacles)
+    result.observe_ms.append((time.perf_counter() - t0) * 1e3)
+
+
+def trajectory_dict(world: GridMap, energy: EnergyModel, result: RunResult) -> dict:
+    return {
+        "dock": list(world.dock),
+        "cell_m": world.cell_m,
+        "shape": list(world.shape),
+        "energy": energy.to_dict(),
+        "steps": [
+            {"cell": list(s.cell), "segment": s.segment, "energy_left": round(s.energy_left, 6),
+             "covers": s.covers}
+            for s in result.steps
+        ],
+    }
+
+
+def turns(cells: list[tuple[int, int]]) -> int:
+    """Heading changes along the path (zero-length steps ignored)."""
+    count, last = 0, None
+    for a, b in zip(cells, cells[1:]):
+        if a == b:
+            continue
+        d = math.atan2(b[0] - a[0], b[1] - a[1])
+        if last is not None and abs((d - last + math.pi) % (2 * math.pi) - math.pi) > 1e-9:
+            count += 1
+        last = d
+    return count
+
+
+def summary_dict(world: GridMap, energy: EnergyModel, result: RunResult, strategy: str) -> dict:
+    p = result.planner
+    reachable = world.reachable_from_dock()
+    explored = p.states == E
+    cells = [s.cell for s in result.steps]
+    entered: dict = {}
+    for a, b in zip(cells, cells[1:]):
+        if a != b:
+            entered[b] = entered.get(b, 0) + 1
+    lengths = {k: round(v, 6) for k, v in p.lengths.items()}
+    used = sum(energy.cost(v, k) for k, v in p.lengths.items())
+    dms = np.array(result.decision_ms or [0.0])
+    return {
+        "map": world.name,
+        "shape": list(world.shape),
+        "dock": list(world.dock),
+        "strategy": strategy,
+        "covered_cells": int(explored.sum()),
+        "reachable_free_cells": int(reachable.sum()),
+        "coverage_ratio": round(float((explored & reachable).sum() / max(reachable.sum(), 1)), 6),
+        "unreachable_cells": {"sealed": len(p.deferred), "beyond_energy": len(p.beyond)},
+        "trips": p.trips,
+        "recharges": p.trips - 1,
+        "path_length_m": {**lengths, "total": round(sum(p.lengths.values()), 6)},
+        "energy_used": round(used, 6),
+        "min_energy_left": round(min((s.energy_left for s in result.steps), default=energy.capacity), 6),
+        "turns": turns(cells),
+        "cells_entered_more_than_once": sum(1 for n in entered.values() if n > 1),
+        "steps": len(result.steps),
+        "decision_ms": {
+            "median": round(float(np.median(dms)), 4),
+            "p99": round(float(np.percentile(dms, 99)), 4),
+            "max": round(float(dms.max()), 4),
+        },
+    }

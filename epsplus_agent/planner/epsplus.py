@@ -1,0 +1,499 @@
+"""ε*+: ε* coverage plus an energy monitor, retreats to the dock, recharges and advances.
+
+Each trip is advance -> coverage (ε*) -> retreat and starts and ends at the dock. Before
+every coverage move the monitor checks that the energy left after the move still pays for
+the way home from the new cell; if not, the vehicle retreats from where it is (the previous
+check proved that affordable). After a recharge the new start is the closest target in the
+best coarse MAPS cell seen from the dock (strategy ``epsplus``), or the exact cell where the
+retreat began (strategy ``resume``, the autopilot baseline).
+
+Home distances are cheap most of the time: the planner keeps a *home bound*, a valid path
+home made of the route driven since the last exact A* plus that A* path. Only when the bound
+is not good enough is the visibility-graph A* run, and its result becomes the new anchor.
+
+Pure and deterministic: no clocks, no randomness, no I/O.
+"""
+from __future__ import annotations
+
+import base64
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Iterable
+
+import numpy as np
+
+from ..geometry import Cell
+from . import etm
+from .energy import EnergyModel
+from .grid import E, O, U, Grid
+from .maps import Maps
+from .visibility import Visibility, path_length
+
+_EPS = 1e-9
+STRATEGIES = ("epsplus", "resume")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    shape: tuple[int, int]
+    dock: Cell
+    cell_m: float = 1.0
+    energy: EnergyModel = field(default_factory=EnergyModel)
+    strategy: str = "epsplus"
+    level0_radius: int = 3
+    coarse_radius: int = 1
+    turn_weight: float = 1 / 90  # C_Tu per degree, with C_Tr = 1 per cell
+
+    def __post_init__(self) -> None:
+        rows, cols = self.shape
+        if rows <= 0 or cols <= 0:
+            raise ValueError(f"grid shape must be positive, got {self.shape}")
+        if not (0 <= self.dock[0] < rows and 0 <= self.dock[1] < cols):
+            raise ValueError(f"dock {self.dock} is outside the {rows} x {cols} grid")
+        if not self.cell_m > 0:
+            raise ValueError(f"cell size must be positive, got {self.cell_m}")
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
+        if self.level0_radius < 1 or self.coarse_radius < 1:
+            raise ValueError("neighbourhood radii must be >= 1")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["shape"], d["dock"] = list(self.shape), list(self.dock)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PlannerConfig":
+        d = dict(d)
+        d["shape"], d["dock"] = tuple(d["shape"]), tuple(d["dock"])
+        d["energy"] = EnergyModel(**d["energy"])
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class Step:
+    cell: Cell
+    segment: str  # "coverage" | "advance" | "retreat"
+    energy_left: float  # model energy left on arrival
+    covers: bool  # the cell is tasked (marked explored) on arrival
+
+
+def _dist(a: Cell, b: Cell) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+class EpsilonStarPlus:
+    """The online planner. Feed it observations, ask it for steps, recharge it at the dock."""
+
+    def __init__(self, config: PlannerConfig) -> None:
+        self.config = config
+        self.energy = config.energy
+        self.grid = Grid(config.shape)
+        self.maps = Maps(config.shape)
+        self.vis = Visibility(self.grid.blocked)
+        self.dock: Cell = (int(config.dock[0]), int(config.dock[1]))
+        self.position: Cell = self.dock
+        self.heading: tuple[float, float] = (-1.0, 0.0)  # north
+        self.energy_left = self.energy.capacity
+        self.trips = 1
+        self.done = False
+        self.needs_recharge = False
+        self.phase = "start"  # start | advance | coverage | retreat
+        self.etm_state = etm.ST
+        self.plan: list[Cell] = []  # remaining polyline of the current advance/retreat/transit
+        self.goal: Cell | None = None  # transit goal during coverage
+        self.anchor_path: list[Cell] = [self.dock]  # exact home path from the anchor
+        self.route: list[Cell] = [self.dock]  # driven since the anchor, anchor first
+        self.retreat_from: Cell | None = None
+        self.retreat_heading: tuple[float, float] = self.heading
+        self.trip_covered = 0
+        self.covered = 0
+        self.epoch = 0  # number of cells that became known free
+        self.deferred: dict[Cell, int] = {}  # no known path: epoch when given up
+        self.beyond: dict[Cell, int] = {}  # round trip over E0: epoch when given up
+        self.lengths = {"coverage": 0.0, "advance": 0.0, "retreat": 0.0}
+        self._set_known_free(self.dock)
+
+    # --- knowledge updates -------------------------------------------------------------
+    def _set_known_free(self, cell: Cell) -> None:
+        g = self.grid
+        if g.states[cell] == O or g.sensed[cell]:
+            return
+        g.sensed[cell] = True
+        if g.blocked[cell]:
+            g.blocked[cell] = False
+            self.epoch += 1
+            self.vis.cell_changed(cell)
+        if g.states[cell] == U and not g.excluded[cell]:
+            g.target[cell] = True
+            self.maps.change(cell, 0, +1)
+
+    def _set_obstacle(self, cell: Cell) -> bool:
+        g = self.grid
+        if g.states[cell] != U:
+            return False  # already O, or explored (the vehicle has been there: it is free)
+        if g.target[cell]:
+            g.target[cell] = False
+            self.maps.change(cell, 0, -1)
+        if not g.excluded[cell]:
+            self.maps.change(cell, -1, 0)
+        g.excluded[cell] = False
+        g.states[cell] = O
+        if g.sensed[cell]:
+            self.vis.obstacle_on_free()
+        g.sensed[cell] = False
+        if not g.blocked[cell]:
+            g.blocked[cell] = True
+            self.vis.cell_changed(cell)
+        return True
+
+    def _set_explored(self, cell: Cell) -> None:
+        g = self.grid
+        self._set_known_free(cell)
+        if g.states[cell] != U:
+            return
+        if g.target[cell]:
+            g.target[cell] = False
+            self.maps.change(cell, 0, -1)
+        if not g.excluded[cell]:
+            self.maps.change(cell, -1, 0)
+        g.excluded[cell] = False
+        self.deferred.pop(cell, None)
+        self.beyond.pop(cell, None)
+        g.states[cell] = E
+        self.covered += 1
+        self.trip_covered += 1
+
+    def _exclude(self, cell: Cell, book: dict[Cell, int]) -> None:
+        g = self.grid
+        if g.states[cell] != U or g.excluded[cell]:
+            return
+        if g.target[cell]:
+            g.target[cell] = False
+            self.maps.change(cell, 0, -1)
+        self.maps.change(cell, -1, 0)
+        g.excluded[cell] = True
+        book[cell] = self.epoch
+
+    def _revive(self, book: dict[Cell, int]) -> bool:
+        """Give excluded cells another chance if the map grew since they were given up."""
+        stale = [c for c, ep in book.items() if ep < self.epoch]
+        for cell in stale:
+            del book[cell]
+            g = self.grid
+            g.excluded[cell] = False
+            self.maps.change(cell, +1, 0)
+            if g.sensed[cell]:
+                g.target[cell] = True
+                self.maps.change(cell, 0, +1)
+        return bool(stale)
+
+    def observe(self, free: Iterable[Cell], obstacles: Iterable[Cell]) -> bool:
+        """Cells seen free and cells seen as obstacles. True if an obstacle was new."""
+        new = False
+        for cell in obstacles:
+            cell = (int(cell[0]), int(cell[1]))
+            if self.grid.inside(cell) and cell != self.position:
+                new |= self._set_obstacle(cell)
+        for cell in free:
+            cell = (int(cell[0]), int(cell[1]))
+            if self.grid.inside(cell):
+                self._set_known_free(cell)
+        return new
+
+    # --- public queries ----------------------------------------------------------------
+    @property
+    def states(self) -> np.ndarray:
+        return self.grid.states
+
+    @property
+    def sensed(self) -> np.ndarray:
+        return self.grid.sensed
+
+    def known_free(self, cell: Cell) -> bool:
+        return self.grid.known_free(cell)
+
+    @property
+    def unreachable(self) -> int:
+        """U cells given up: sealed off (no known path) or beyond round-trip reach of E0."""
+        return len(self.deferred) + len(self.beyond)
+
+    def home_path(self, cell: Cell) -> list[Cell]:
+        """Shortest known-free polyline from ``cell`` to the dock, endpoints included ([] if none)."""
+        return self.vis.shortest_path(cell, self.dock) or []
+
+    def set_energy_left(self, e: float) -> None:
+        """Take a (more pessimistic) measured energy; the model carries on from it."""
+        self.energy_left = float(e)
+
+    def recharge(self) -> None:
+        if self.position != self.dock:
+            raise RuntimeError(f"recharge away from the dock (at {self.position})")
+        self.energy_left = self.energy.capacity
+        self.trips += 1
+        self.needs_recharge = False
+        self.phase = "start"
+
+    # --- the decision loop ---------------------------------------------------------------
+    def next_step(self) -> Step | None:
+        """Decide and commit the next move. None once the mission has finished at the dock."""
+        if self.needs_recharge:
+            raise RuntimeError("the vehicle is at the dock waiting for a recharge")
+        if self.done:
+            return None
+        if self.phase == "start":
+            if not self._start_trip():
+                self.done, self.etm_state = True, etm.FN
+                return None
+        if self.phase == "coverage":
+            step = self._coverage_step()
+            if step is not None or self.done:
+                return step
+        if self.phase in ("advance", "retreat"):
+            return self._travel_step()
+        self.done, self.etm_state = True, etm.FN  # coverage finished at the dock
+        return None
+
+    def _start_trip(self) -> bool:
+        """Pick the trip's start and plan the advance. False if nothing is left to cover."""
+        self.trip_covered = 0
+        start = self._resume_start() if self.config.strategy == "resume" else None
+        if start is None:
+            found = self._restart_target()
+            if found is None:
+                return False
+            target, path = found
+        else:
+            target, path = start
+        self.plan, self.goal, self.phase = path[1:] or [self.dock], target, "advance"
+        return True
+
+    def _resume_start(self) -> tuple[Cell, list[Cell]] | None:
+        cell = self.retreat_from
+        if cell is None or cell == self.dock or not self.last_trip_progressed:
+            return None
+        path = self.vis.shortest_path(self.dock, cell)
+        if path is None or 2 * self._travel(path_length(path)) > self.energy.usable + _EPS:
+            return None
+        return cell, path
+
+    @property
+    def last_trip_progressed(self) -> bool:
+        return getattr(self, "_progress", True)
+
+    def _restart_target(self) -> tuple[Cell, list[Cell]] | None:
+        """The closest target in the best coarse cell seen from the dock, affordable both ways."""
+        revived = False
+        while True:
+            found = etm.escape_target(self.grid, self.maps, self.dock, self.config.coarse_radius)
+            if found is None:
+                if not revived and (self._revive(self.deferred) | self._revive(self.beyond)):
+                    revived = True
+                    continue
+                return None
+            level, cell = found
+            self.etm_state = etm.cp_level(level)
+            path = self.vis.shortest_path(self.dock, cell)
+            if path is None:
+                self._exclude(cell, self.deferred)
+            elif 2 * self._travel(path_length(path)) > self.energy.usable + _EPS:
+                self._exclude(cell, self.beyond)
+            else:
+                return cell, path
+
+    def _travel(self, cells: float) -> float:
+        return self.energy.cost(cells * self.config.cell_m, "advance")
+
+    def _travel_step(self) -> Step:
+        cell = self.plan.pop(0)
+        segment = self.phase
+        self._move(cell, segment)
+        covers = False
+        if not self.plan:
+            if segment == "advance":
+                covers = self.grid.states[cell] == U
+                if covers:
+                    self._set_explored(cell)
+                self._arrive_for_coverage()
+            else:
+                self._arrive_home()
+        return Step(cell, segment, self.energy_left, covers)
+
+    def _arrive_for_coverage(self) -> None:
+        self.phase, self.goal = "coverage", None
+        path = self.vis.shortest_path(self.position, self.dock) or [self.position, self.dock]
+        if self.position == self.dock:
+            path = [self.dock]
+        self.anchor_path, self.route = path, [self.position]
+        if self.config.strategy == "resume" and self.position == self.retreat_from:
+            self.heading = self.retreat_heading
+
+    def _arrive_home(self) -> None:
+        self._progress = self.trip_covered > 0
+        self.anchor_path, self.route = [self.dock], [self.dock]
+        if self._has_work():
+            self.needs_recharge = True
+            self.phase = "start"
+        else:
+            self.done, self.etm_state = True, etm.FN
+
+    def _has_work(self) -> bool:
+        if bool(self.maps.level(self.maps.top).n_t.any()):
+            return True
+        return self._revive(self.deferred) | self._revive(self.beyond)
+
+    def _move(self, cell: Cell, segment: str) -> None:
+        d = _dist(self.position, cell)
+        if d > 0:
+            self.heading = ((cell[0] - self.position[0]) / d, (cell[1] - self.position[1]) / d)
+        metres = d * self.config.cell_m
+        self.energy_left -= self.energy.cost(metres, segment)
+        self.lengths[segment] += metres
+        self.position = cell
+
+    # --- coverage with the energy monitor --------------------------------------------------
+    def _coverage_step(self) -> Step | None:
+        choice = self._choose()
+        if choice is None:
+            return self._begin_retreat(final=True)
+        cell = choice.cell
+        bound = self._bound() + _dist(self.position, cell)
+        move = self.energy.cost(_dist(self.position, cell) * self.config.cell_m, "coverage")
+        exact: list[Cell] | None = None
+        if not self._affordable(move, bound):
+            exact = self.vis.shortest_path(cell, self.dock, limit=bound + 1e-6)
+            if exact is None or not self._affordable(move, path_length(exact)):
+                return self._begin_retreat(final=False)
+        self.etm_state = choice.state
+        self._move(cell, "coverage")
+        if exact is not None:
+            self.anchor_path, self.route = exact, [cell]
+        elif self.route[-1] != cell:
+            self.route.append(cell)
+        if self.plan and self.plan[0] == cell:
+            self.plan.pop(0)
+        covers = choice.tasks and self.grid.states[cell] == U
+        if covers:
+            self._set_explored(cell)
+        return Step(cell, "coverage", self.energy_left, covers)
+
+    def _affordable(self, move: float, home_cells: float) -> bool:
+        need = move + self._travel(home_cells) + self.energy.reserve
+        return self.energy_left + _EPS >= need
+
+    def _bound(self) -> float:
+        return path_length(self.route) + path_length(self.anchor_path)
+
+    def _choose(self) -> etm.Choice | None:
+        """CP⁰, else keep the transit goal, else escape through the coarse levels."""
+        cfg = self.config
+        choice = etm.cp0(self.grid, self.maps.field, self.vis, self.position, self.heading,
+                         cfg.level0_radius, cfg.turn_weight)
+        if choice is not None:
+            self.plan, self.goal = [], None
+            return choice
+        if self.goal is not None and self.plan and self.grid.is_target(self.goal):
+            nxt = self.plan[0]
+            tasks = nxt == self.goal and etm.tasks_on_arrival(self.grid, nxt)
+            return etm.Choice(nxt, tasks, self.etm_state)
+        revived = False
+        while True:
+            found = etm.escape_target(self.grid, self.maps, self.position, cfg.coarse_radius)
+            if found is None:
+                if not revived and self._revive(self.deferred):
+                    revived = True
+                    continue
+                self.plan, self.goal = [], None
+                return None
+            level, cell = found
+            path = self.vis.shortest_path(self.position, cell)
+            if path is None:
+                self._exclude(cell, self.deferred)
+                continue
+            self.plan, self.goal = path[1:], cell
+            nxt = self.plan[0]
+            tasks = nxt == cell and etm.tasks_on_arrival(self.grid, nxt)
+            return etm.Choice(nxt, tasks, etm.cp_level(level))
+
+    def _begin_retreat(self, final: bool) -> Step | None:
+        """Head home from here on the shorter of the A* path and the home bound."""
+        self.plan, self.goal = [], None
+        if not final:
+            self.retreat_from, self.retreat_heading = self.position, self.heading
+        self.phase = "retreat"
+        if self.position == self.dock:
+            if final:
+                self._arrive_home()
+                return None if self.done else Step(self.dock, "retreat", self.energy_left, False)
+            self._arrive_home()
+            return Step(self.dock, "retreat", self.energy_left, False)
+        bound_path = self.route[::-1] + self.anchor_path[1:]
+        exact = self.vis.shortest_path(self.position, self.dock, limit=path_length(bound_path) + 1e-6)
+        path = exact if exact is not None and path_length(exact) <= path_length(bound_path) else bound_path
+        self.plan = path[1:]
+        return self._travel_step()
+
+    # --- copies and saved state -----------------------------------------------------------------
+    def copy(self) -> "EpsilonStarPlus":
+        new = EpsilonStarPlus.__new__(EpsilonStarPlus)
+        new.__dict__.update(self.__dict__)
+        new.grid = self.grid.copy()
+        new.maps = self.maps.copy()
+        new.vis = self.vis.copy(new.grid.blocked)
+        for name in ("plan", "anchor_path", "route"):
+            setattr(new, name, list(getattr(self, name)))
+        new.deferred, new.beyond, new.lengths = dict(self.deferred), dict(self.beyond), dict(self.lengths)
+        return new
+
+    _ARRAYS = ("states", "sensed", "blocked", "excluded", "target")
+    _SCALARS = ("energy_left", "trips", "done", "needs_recharge", "phase", "etm_state", "trip_covered",
+                "covered", "epoch")
+
+    def to_dict(self) -> dict:
+        """Everything needed to carry on after a crash, as plain JSON types."""
+        d = {"config": self.config.to_dict(), "position": list(self.position), "heading": list(self.heading)}
+        d.update({k: getattr(self, k) for k in self._SCALARS})
+        d["arrays"] = {k: _pack(getattr(self.grid, k)) for k in self._ARRAYS}
+        d["plan"] = [list(c) for c in self.plan]
+        d["goal"] = list(self.goal) if self.goal is not None else None
+        d["anchor_path"] = [list(c) for c in self.anchor_path]
+        d["route"] = [list(c) for c in self.route]
+        d["retreat_from"] = list(self.retreat_from) if self.retreat_from is not None else None
+        d["retreat_heading"] = list(self.retreat_heading)
+        d["progress"] = self.last_trip_progressed
+        d["deferred"] = [[r, c, ep] for (r, c), ep in sorted(self.deferred.items())]
+        d["beyond"] = [[r, c, ep] for (r, c), ep in sorted(self.beyond.items())]
+        d["lengths"] = dict(self.lengths)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "EpsilonStarPlus":
+        p = cls(PlannerConfig.from_dict(d["config"]))
+        for k in cls._ARRAYS:
+            getattr(p.grid, k)[...] = _unpack(d["arrays"][k], p.grid.shape)
+        for k in cls._SCALARS:
+            setattr(p, k, d[k])
+        p.position, p.heading = tuple(d["position"]), tuple(d["heading"])
+        p.plan = [tuple(c) for c in d["plan"]]
+        p.goal = tuple(d["goal"]) if d["goal"] is not None else None
+        p.anchor_path = [tuple(c) for c in d["anchor_path"]]
+        p.route = [tuple(c) for c in d["route"]]
+        p.retreat_from = tuple(d["retreat_from"]) if d["retreat_from"] is not None else None
+        p.retreat_heading = tuple(d["retreat_heading"])
+        p._progress = d["progress"]
+        p.deferred = {(r, c): ep for r, c, ep in d["deferred"]}
+        p.beyond = {(r, c): ep for r, c, ep in d["beyond"]}
+        p.lengths = dict(d["lengths"])
+        g = p.grid
+        p.maps.recount((g.states == U) & ~g.excluded, g.target)
+        p.vis.rebuild()
+        return p
+
+
+def _pack(a: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
+
+
+def _unpack(s: str, shape: tuple[int, int]) -> np.ndarray:
+    raw = np.frombuffer(base64.b64decode(s), dtype=np.uint8)
+    return raw.reshape(shape)
