@@ -1,0 +1,98 @@
+"""Link and sensor faults for reliability tests, applied per link and per direction.
+
+Times are *simulated*: latency and jitter are simulated milliseconds and outage windows are
+simulated seconds since boot, so a lock-step test sees exactly the same faults every run
+(the RNG is seeded). Loss, duplication and reordering act on whole MAVLink frames, after
+a TCP stream has been cut into frames, so they behave alike on every transport.
+"""
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    loss_in: float = 0.0  # probability a frame from a client is dropped
+    loss_out: float = 0.0  # probability a frame to a client is dropped
+    latency_ms: float = 0.0  # one-way delay, simulated ms, both directions
+    jitter_ms: float = 0.0  # uniform extra delay in [0, jitter_ms]
+    duplicate: float = 0.0  # probability a frame is delivered twice
+    reorder: float = 0.0  # probability a frame is held back behind the next one
+    outages: tuple[tuple[float, float], ...] = ()  # (start_s, end_s): nothing gets through
+    sensor_dropout: float = 0.0  # probability one range reading is missing
+    range_noise_m: float = 0.0  # Gaussian sigma added to range readings that saw something
+    battery_noise: float = 0.0  # Gaussian sigma, as a fraction of the true value, on V/I/%
+    battery_freeze_after_s: float | None = None  # battery readings stop changing after this
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("loss_in", "loss_out", "duplicate", "reorder", "sensor_dropout"):
+            p = getattr(self, name)
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"fault {name} must be a probability in [0, 1], got {p}")
+        object.__setattr__(self, "outages", tuple(tuple(w) for w in self.outages))
+
+    @property
+    def active(self) -> bool:
+        return any((self.loss_in, self.loss_out, self.latency_ms, self.jitter_ms,
+                    self.duplicate, self.reorder, self.outages))
+
+    def in_outage(self, t: float) -> bool:
+        return any(start <= t < end for start, end in self.outages)
+
+
+@dataclass
+class FaultyDirection:
+    """One direction of one link: decides what happens to each frame, queues delayed ones."""
+
+    cfg: FaultConfig
+    loss: float
+    rng: random.Random
+    _queue: list[tuple[float, int, object]] = field(default_factory=list)
+    _held: object | None = None
+    _n: int = 0
+
+    def admit(self, frame: object, now: float) -> list:
+        """Frames (bytes out, decoded messages in) to deliver now; delayed ones come from :meth:`due`."""
+        cfg = self.cfg
+        if cfg.in_outage(now) or (self.loss and self.rng.random() < self.loss):
+            return []
+        frames = [frame, frame] if cfg.duplicate and self.rng.random() < cfg.duplicate else [frame]
+        if cfg.reorder:
+            frames = self._reorder(frames)
+        if not (cfg.latency_ms or cfg.jitter_ms):
+            return frames
+        for f in frames:
+            delay = (cfg.latency_ms + self.rng.uniform(0.0, cfg.jitter_ms)) / 1000.0
+            self._n += 1
+            self._queue.append((now + delay, self._n, f))
+        return []
+
+    def _reorder(self, frames: list) -> list:
+        out: list = []
+        for f in frames:
+            if self._held is None and self.rng.random() < self.cfg.reorder:
+                self._held = f
+                continue
+            out.append(f)
+            if self._held is not None:
+                out.append(self._held)
+                self._held = None
+        return out
+
+    def due(self, now: float) -> list:
+        """Delayed frames whose time has come, in delivery-time order."""
+        if not self._queue:
+            return []
+        self._queue.sort()
+        ready = [f for t, _n, f in self._queue if t <= now]
+        self._queue = [item for item in self._queue if item[0] > now]
+        return ready
+
+
+def link_faults(cfg: FaultConfig, link_index: int) -> tuple[FaultyDirection, FaultyDirection]:
+    """(inbound, outbound) fault stages for one link, seeded from the config seed and link."""
+    base = cfg.seed * 1000 + link_index * 2
+    return (FaultyDirection(cfg, cfg.loss_in, random.Random(base)),
+            FaultyDirection(cfg, cfg.loss_out, random.Random(base + 1)))

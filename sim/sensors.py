@@ -1,0 +1,26 @@
+"""Range sensors: every horizontal reading is one :func:`cast_ray` against the hidden map.
+
+Readings come from the vehicle's true position; bearings are body-relative (0 = the
+vehicle's heading, clockwise), converted to compass bearings for the ray-caster. Distances
+leave here in metres; telemetry turns them into centimetres and MAVLink's conventions.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from epsplus_agent.geometry import GridFrame, cast_ray
+
+
+def horizontal_ranges(blocked: np.ndarray, frame: GridFrame, north: float, east: float,
+                      heading_deg: float, relative_bearings: list[float], max_range_m: float) -> list[float]:
+    """Distance in metres to the first obstacle along each body-relative bearing (max if none)."""
+    origin = frame.local_to_grid(north, east)
+    max_grid = max_range_m / frame.cell_m
+    return [cast_ray(blocked, origin, (heading_deg + rel) % 360.0, max_grid) * frame.cell_m
+            for rel in relative_bearings]
+
+
+def outside_map(blocked: np.ndarray, frame: GridFrame, north: float, east: float) -> bool:
+    r, c = frame.local_to_cell(north, east)
+    rows, cols = blocked.shape
+    return not (0 <= r < rows and 0 <= c < cols)
