@@ -43,6 +43,7 @@ class PlannerConfig:
     level0_radius: int = 3
     coarse_radius: int = 1
     turn_weight: float = 1 / 90  # C_Tu per degree, with C_Tr = 1 per cell
+    restart: str = "plateau"  # "plateau" (default) or "coarse" (paper-literal p_U*mean(B) climb)
 
     def __post_init__(self) -> None:
         rows, cols = self.shape
@@ -54,6 +55,8 @@ class PlannerConfig:
             raise ValueError(f"cell size must be positive, got {self.cell_m}")
         if self.strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
+        if self.restart not in ("plateau", "coarse"):
+            raise ValueError(f"restart must be 'plateau' or 'coarse', got {self.restart!r}")
         if self.level0_radius < 1 or self.coarse_radius < 1:
             raise ValueError("neighbourhood radii must be >= 1")
 
@@ -285,7 +288,7 @@ class EpsilonStarPlus:
         """The closest target in the best coarse cell seen from the dock, affordable both ways."""
         revived = False
         while True:
-            found = etm.escape_target(self.grid, self.maps, self.dock, self.config.coarse_radius)
+            found = self._restart_candidate()
             if found is None:
                 if not revived and (self._revive(self.deferred) | self._revive(self.beyond)):
                     revived = True
@@ -301,6 +304,16 @@ class EpsilonStarPlus:
             else:
                 return cell, path
 
+    def _restart_candidate(self) -> tuple[int, Cell] | None:
+        if self.config.restart == "coarse":
+            return etm.escape_target(self.grid, self.maps, self.dock, self.config.coarse_radius)
+        prefer = None
+        if self.retreat_from is not None:
+            dr = -1 if self.retreat_heading[0] < 0 else 1
+            prefer = (self.retreat_from[0] + dr, self.retreat_from[1])
+        cell = etm.plateau_target(self.grid, self.maps.field, self.dock, prefer)
+        return None if cell is None else (0, cell)
+
     def _travel(self, cells: float) -> float:
         return self.energy.cost(cells * self.config.cell_m, "advance")
 
@@ -311,7 +324,7 @@ class EpsilonStarPlus:
         covers = False
         if not self.plan:
             if segment == "advance":
-                covers = self.grid.states[cell] == U
+                covers = bool(self.grid.states[cell] == U)
                 if covers:
                     self._set_explored(cell)
                 self._arrive_for_coverage()
@@ -372,7 +385,7 @@ class EpsilonStarPlus:
             self.route.append(cell)
         if self.plan and self.plan[0] == cell:
             self.plan.pop(0)
-        covers = choice.tasks and self.grid.states[cell] == U
+        covers = bool(choice.tasks and self.grid.states[cell] == U)
         if covers:
             self._set_explored(cell)
         return Step(cell, "coverage", self.energy_left, covers)

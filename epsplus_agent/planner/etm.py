@@ -114,3 +114,22 @@ def closest_target(grid: Grid, bounds: tuple[int, int, int, int], frm: Cell) -> 
     d2 = (found[:, 0] - frm[0]) ** 2 + (found[:, 1] - frm[1]) ** 2
     k = np.lexsort((found[:, 1], found[:, 0], d2))[0]
     return int(found[k, 0]), int(found[k, 1])
+
+
+def plateau_target(grid: Grid, field: np.ndarray, frm: Cell, prefer: Cell | None = None) -> Cell | None:
+    """Restart choice: a target on the highest unexplored plateau, the closest one to ``frm``.
+
+    ``prefer`` (the cell next to where the last retreat began, along the plateau) wins when it
+    is on that plateau, so an interrupted sweep is continued instead of restarted from its
+    other end. Runs once per trip over the whole grid (numpy), never per decision.
+    """
+    pot = np.where(grid.target, field, 0)
+    top = int(pot.max())
+    if top <= 0:
+        return None
+    if prefer is not None and grid.is_target(prefer) and field[prefer] == top:
+        return prefer
+    cells = np.argwhere(pot == top)
+    d2 = (cells[:, 0] - frm[0]) ** 2 + (cells[:, 1] - frm[1]) ** 2
+    k = np.lexsort((cells[:, 1], cells[:, 0], d2))[0]
+    return int(cells[k, 0]), int(cells[k, 1])

@@ -1,0 +1,64 @@
+"""``epsplus-agent plan``: run ε*+ offline on a map with a simulated sonar and write the results."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from ..errors import UserError
+from ..offline import run, summary_dict, trajectory_dict
+from ..planner.energy import EnergyModel
+from ..plot import plot_trajectory
+from ..world import load_map, parse_cell
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plan", help="plan a coverage offline on a map with a simulated sonar",
+                       description="Run the ε*+ planner against a ground-truth map with a simulated 360° "
+                                   "sonar; write trajectory.json, summary.json and trajectory.png to DIR.")
+    p.add_argument("--map", required=True, help="MovingAI .map or plain text grid ('.' free, '#' obstacle, 'D' dock)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--dock", type=parse_cell, metavar="ROW,COL", help="dock cell (default: 'D' mark, else SW corner)")
+    p.add_argument("--energy", type=float, default=320.0, metavar="E0", help="battery capacity (default 320)")
+    p.add_argument("--cov-cost", type=float, default=1.0, metavar="C", help="energy per metre covering (default 1.0)")
+    p.add_argument("--travel-cost", type=float, default=0.5, metavar="T",
+                   help="energy per metre advancing/retreating (default 0.5)")
+    p.add_argument("--sensor-range", type=float, default=5.0, metavar="R", help="sonar range in metres (default 5)")
+    p.add_argument("--cell", type=float, default=1.0, metavar="M", help="cell size in metres (default 1)")
+    p.add_argument("--strategy", choices=("epsplus", "resume"), default="epsplus",
+                   help="after a recharge: ε*+ restart (default) or resume where the retreat began")
+    p.set_defaults(func=main)
+
+
+def _positive(name: str, value: float) -> None:
+    if not (value > 0 and math.isfinite(value)):
+        raise UserError(f"{name} must be a positive number, got {value}")
+
+
+def main(args: argparse.Namespace) -> int:
+    for name in ("energy", "cov_cost", "travel_cost", "sensor_range", "cell"):
+        _positive("--" + name.replace("_", "-"), getattr(args, name))
+    world = load_map(args.map, args.dock, args.cell)
+    energy = EnergyModel(args.energy, args.cov_cost, args.travel_cost)
+    reach = world.reachable_from_dock()
+    if reach.sum() > 1 and energy.cost(2 * world.cell_m, "advance") > energy.usable:
+        raise UserError(f"--energy {args.energy} is too small: reaching the nearest cell and coming back "
+                        f"needs {energy.cost(2 * world.cell_m, 'advance'):g}")
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create output directory {out}: {exc}") from None
+    result = run(world, energy, args.sensor_range, strategy=args.strategy)
+    traj = trajectory_dict(world, energy, result)
+    summary = summary_dict(world, energy, result, args.strategy)
+    (out / "trajectory.json").write_text(json.dumps(traj) + "\n")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plot_trajectory(out / "trajectory.png", world.shape, world.blocked, world.dock, traj["steps"],
+                    f"{world.name}: {summary['strategy']}, {summary['trips']} trips, "
+                    f"{summary['path_length_m']['total']:.0f} m")
+    print(f"covered {summary['covered_cells']}/{summary['reachable_free_cells']} reachable cells in "
+          f"{summary['trips']} trips, {summary['path_length_m']['total']:.1f} m, "
+          f"energy {summary['energy_used']:.1f}; wrote {out}/trajectory.json, summary.json, trajectory.png")
+    return 0

@@ -1,0 +1,84 @@
+"""The paper-style coverage figure: obstacles, dock, coverage path, retreats blue, advances green.
+
+Input is plain data (grid shape, obstacle mask, dock, steps with cell + segment), so the same
+function draws an offline plan and, later, a mission replayed from a telemetry log. One panel
+per trip (the path so far, the current trip highlighted) plus the final map.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+COLOURS = {"coverage": "black", "advance": "green", "retreat": "blue"}
+
+
+def split_trips(steps: Sequence[dict]) -> list[list[dict]]:
+    """Cut the step list after every retreat that reaches the dock's end of a trip."""
+    trips, current = [], []
+    for i, s in enumerate(steps):
+        current.append(s)
+        nxt = steps[i + 1] if i + 1 < len(steps) else None
+        if s["segment"] == "retreat" and (nxt is None or nxt["segment"] != "retreat"):
+            trips.append(current)
+            current = []
+    if current:
+        trips.append(current)
+    return trips
+
+
+def _draw(ax, shape, obstacles, dock, history: list[dict], trip: list[dict], explored=None) -> None:
+    rows, cols = shape
+    ax.imshow(np.asarray(obstacles, dtype=float), cmap="Greys", vmin=0, vmax=1.3,
+              extent=(0, cols, rows, 0), interpolation="nearest")
+    if explored is not None:
+        ax.imshow(np.ma.masked_where(~explored, explored.astype(float)), cmap="autumn", alpha=0.25,
+                  extent=(0, cols, rows, 0), interpolation="nearest")
+    for steps, alpha, width in ((history, 0.25, 0.6), (trip, 1.0, 1.0)):
+        for a, b in zip(steps, steps[1:]):
+            (r0, c0), (r1, c1) = a["cell"], b["cell"]
+            ax.plot([c0 + 0.5, c1 + 0.5], [r0 + 0.5, r1 + 0.5], color=COLOURS.get(b["segment"], "red"),
+                    alpha=alpha, linewidth=width)
+    ax.plot(dock[1] + 0.5, dock[0] + 0.5, marker="s", color="gold", markeredgecolor="black", markersize=7)
+    ax.set_xlim(0, cols)
+    ax.set_ylim(rows, 0)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def plot_trajectory(path: str | Path, shape: tuple[int, int], obstacles: np.ndarray, dock: tuple[int, int],
+                    steps: Sequence[dict], title: str = "") -> None:
+    """Write the figure to ``path`` (PNG). ``steps``: dicts with ``cell`` [r, c] and ``segment``."""
+    steps = list(steps)
+    trips = split_trips(steps)
+    panels = len(trips) + 1
+    ncols = min(panels, 4)
+    nrows = math.ceil(panels / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 3.4 * nrows), squeeze=False)
+    done: list[dict] = []
+    for k, trip in enumerate(trips):
+        ax = axes[k // ncols][k % ncols]
+        _draw(ax, shape, obstacles, dock, done + trip[:1], ([done[-1]] if done else []) + trip)
+        ax.set_title(f"trip {k + 1}", fontsize=9)
+        done += trip
+    explored = np.zeros(shape, dtype=bool)
+    for s in steps:
+        if s.get("covers"):
+            explored[tuple(s["cell"])] = True
+    ax = axes[len(trips) // ncols][len(trips) % ncols]
+    _draw(ax, shape, obstacles, dock, [], steps, explored)
+    ax.set_title("final", fontsize=9)
+    for k in range(panels, nrows * ncols):
+        axes[k // ncols][k % ncols].axis("off")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
