@@ -1,0 +1,448 @@
+"""The MAVLink mission micro-service, client side: upload, download, clear, set-current.
+
+Why it is built like this: the vehicle drives an upload (it requests each item) and the link under
+water is lossy, so every step has a timeout and re-sends, stale or duplicated messages are
+recognised and ignored, and an upload is only believed once the mission read back from the
+vehicle matches what was sent. A transfer that cannot finish raises ``MissionError`` — the agent
+must never fly on a half mission it thinks is whole.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Sequence
+
+from epsplus_agent.errors import UserError
+from epsplus_agent.link.connection import MavConnection, enum_name, mavlink, next_message
+
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})  # x, y are latitude / longitude
+FRAME_MISSION = 2  # x, y are plain parameters
+# The *_INT frames mean the same as their float siblings (ArduPilot reads back the latter).
+FRAME_ALIASES = {5: 0, 6: 3, 11: 10}
+
+REQUEST_TYPES = ("MISSION_REQUEST", "MISSION_REQUEST_INT")
+ITEM_TYPES = ("MISSION_ITEM", "MISSION_ITEM_INT")
+# Results after which trying the whole transfer again can help; any other error is final.
+TRANSIENT_RESULTS = frozenset({mavlink.MAV_MISSION_ERROR, mavlink.MAV_MISSION_DENIED,
+                               mavlink.MAV_MISSION_OPERATION_CANCELLED})
+
+
+class MissionError(UserError):
+    """A mission transfer failed or the vehicle refused the mission."""
+
+
+class _TransferFailed(Exception):
+    """One attempt failed in a way another attempt may cure (timeouts, cancellation, mismatch)."""
+
+
+def xy_scale(frame: int) -> float:
+    """Factor from the float encoding of x/y (degrees, metres) to MISSION_ITEM_INT's integers."""
+    if frame in GLOBAL_FRAMES:
+        return 1e7
+    return 1.0 if frame == FRAME_MISSION else 1e4
+
+
+def _close32(a: float, b: float) -> bool:
+    """Equal as far as a float32 on the wire can tell (NaN, 'unused', equals NaN)."""
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-6)
+
+
+def _xy_equal(a: int | float, b: int | float, scale: float) -> bool:
+    """Integer-encoded coordinates compare exactly; a float one within float32 precision."""
+    if isinstance(a, int) and isinstance(b, int):
+        return a == b
+    ea = a if isinstance(a, int) else a * scale
+    eb = b if isinstance(b, int) else b * scale
+    return abs(ea - eb) <= max(1.0, abs(ea) * 2.0 ** -23)
+
+
+@dataclass(frozen=True, eq=False)
+class MissionItem:
+    """One mission item. ``x``/``y`` are ints when integer-encoded (degE7, or metres x 1e4 in a
+    local frame, as MISSION_ITEM_INT carries them) and floats (degrees, metres) otherwise."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int = 0
+    autocontinue: int = 1
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int | float = 0
+    y: int | float = 0
+    z: float = 0.0
+    mission_type: int = 0
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MissionItem):
+            return NotImplemented
+        ints = ("seq", "frame", "command", "current", "autocontinue", "mission_type")
+        if any(getattr(self, n) != getattr(other, n) for n in ints):
+            return False
+        floats = ("param1", "param2", "param3", "param4", "z")
+        if not all(_close32(getattr(self, n), getattr(other, n)) for n in floats):
+            return False
+        scale = xy_scale(self.frame)
+        return _xy_equal(self.x, other.x, scale) and _xy_equal(self.y, other.y, scale)
+
+    def __hash__(self) -> int:
+        return hash((self.seq, self.frame, self.command))
+
+    # ---- encodings
+
+    def encoded_xy(self) -> tuple[int, int]:
+        """x, y as MISSION_ITEM_INT integers."""
+        scale = xy_scale(self.frame)
+        return tuple(v if isinstance(v, int) else round(v * scale) for v in (self.x, self.y))
+
+    def float_xy(self) -> tuple[float, float]:
+        """x, y as MISSION_ITEM floats (degrees or metres)."""
+        scale = xy_scale(self.frame)
+        return tuple(v / scale if isinstance(v, int) else float(v) for v in (self.x, self.y))
+
+    def to_int_msg(self, mav, target_system: int, target_component: int):
+        x, y = self.encoded_xy()
+        return mav.mission_item_int_encode(target_system, target_component, self.seq, self.frame, self.command,
+                                           self.current, self.autocontinue, self.param1, self.param2,
+                                           self.param3, self.param4, x, y, self.z, self.mission_type)
+
+    def to_legacy_msg(self, mav, target_system: int, target_component: int):
+        x, y = self.float_xy()
+        return mav.mission_item_encode(target_system, target_component, self.seq, self.frame, self.command,
+                                       self.current, self.autocontinue, self.param1, self.param2,
+                                       self.param3, self.param4, x, y, self.z, self.mission_type)
+
+    @classmethod
+    def from_msg(cls, msg) -> "MissionItem":
+        """From MISSION_ITEM_INT (integer x/y) or the legacy MISSION_ITEM (float x/y)."""
+        is_int = msg.get_type() == "MISSION_ITEM_INT"
+        x, y = (int(msg.x), int(msg.y)) if is_int else (float(msg.x), float(msg.y))
+        return cls(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, float(msg.param1),
+                   float(msg.param2), float(msg.param3), float(msg.param4), x, y, float(msg.z),
+                   getattr(msg, "mission_type", 0))
+
+
+def mission_difference(sent: Sequence[MissionItem], got: Sequence[MissionItem], *,
+                       home_item: bool = True, alt_tol: float = 0.01) -> str | None:
+    """Why a mission read back from a vehicle is not the one sent, or None if it is.
+
+    Autopilots store what matters for flying, not the bits: ArduPilot replaces item 0 with home
+    (``home_item``), reads back the float frame for an *_INT frame, keeps altitudes in centimetres and
+    sets ``current``/``autocontinue`` itself. Everything else must match.
+    """
+    if len(sent) != len(got):
+        return f"vehicle holds {len(got)} items, {len(sent)} were sent"
+    for a, b in zip(sent, got):
+        if home_item and a.seq == 0:
+            continue
+        why = _item_difference(a, b, alt_tol)
+        if why:
+            return f"item {a.seq}: {why}"
+    return None
+
+
+def _item_difference(a: MissionItem, b: MissionItem, alt_tol: float) -> str | None:
+    if (a.seq, a.command, a.mission_type) != (b.seq, b.command, b.mission_type):
+        return f"command {b.command} seq {b.seq}, sent {a.command} seq {a.seq}"
+    if FRAME_ALIASES.get(a.frame, a.frame) != FRAME_ALIASES.get(b.frame, b.frame):
+        return f"frame {b.frame}, sent {a.frame}"
+    if a.encoded_xy() != b.encoded_xy():
+        return f"position {b.encoded_xy()}, sent {a.encoded_xy()}"
+    if not (abs(a.z - b.z) <= alt_tol or (math.isnan(a.z) and math.isnan(b.z))):
+        return f"z {b.z}, sent {a.z}"
+    for name in ("param1", "param2", "param3", "param4"):
+        va, vb = getattr(a, name), getattr(b, name)
+        if not (_close32(va, vb) or abs(va - vb) <= 1e-3):
+            return f"{name} {vb}, sent {va}"
+    return None
+
+
+@dataclass(frozen=True)
+class MissionTiming:
+    """Timeouts and retry budgets (seconds, counts).
+
+    ``item_timeout`` / ``step_timeout`` are the protocol's 250 ms (item exchange) and 1500 ms (other
+    steps). ``retries`` bounds re-sends for a step (COUNT, REQUEST_LIST, CLEAR, SET_CURRENT);
+    ``item_retries`` bounds *consecutive* unanswered re-sends of one item — larger, because at 30 %
+    loss each way an exchange only succeeds about half the time and 5 would lose ~2 % of items,
+    failing most 100-item uploads. ``attempts`` bounds whole transfers (upload + read-back).
+    """
+
+    item_timeout: float = 0.25
+    step_timeout: float = 1.5
+    retries: int = 5
+    item_retries: int = 15
+    attempts: int = 3
+
+    def scaled(self, factor: float) -> "MissionTiming":
+        """The same protocol with every timeout multiplied (fast tests keep the ratios)."""
+        return replace(self, item_timeout=self.item_timeout * factor, step_timeout=self.step_timeout * factor)
+
+
+@dataclass
+class TransferStats:
+    uploads: int = 0
+    downloads: int = 0
+    attempts_failed: int = 0
+    verify_mismatches: int = 0
+    resends: int = 0
+
+
+class MissionClient:
+    """Mission transfers with one vehicle over a ``MavConnection``."""
+
+    def __init__(self, conn: MavConnection, *, timing: MissionTiming = MissionTiming(),
+                 target_component: int = 1, mission_type: int = 0, home_item: bool = True,
+                 verify: bool = True):
+        self.conn = conn
+        self.timing = timing
+        self.target_component = target_component
+        self.mission_type = mission_type
+        self.home_item = home_item
+        self.verify = verify
+        self.stats = TransferStats()
+        self._use_int_requests = True
+
+    # ---- public operations
+
+    async def upload(self, items: Sequence[MissionItem]) -> None:
+        """Upload, then read back and compare; retried as a whole; MissionError if it cannot."""
+        items = list(items)
+        self._check_numbering(items)
+        last = "no attempt made"
+        for _ in range(self.timing.attempts):
+            try:
+                await self._upload_once(items)
+                if self.verify:
+                    why = mission_difference(items, await self._download_once(), home_item=self.home_item)
+                    if why:
+                        self.stats.verify_mismatches += 1
+                        raise _TransferFailed(f"read-back differs: {why}")
+                self.stats.uploads += 1
+                return
+            except _TransferFailed as exc:
+                self.stats.attempts_failed += 1
+                last = str(exc)
+                self._raise_if_link_dead("upload")
+                await asyncio.sleep(self.timing.item_timeout)
+        raise MissionError(f"mission upload of {len(items)} items failed after "
+                           f"{self.timing.attempts} attempts: {last}")
+
+    async def download(self) -> list[MissionItem]:
+        """The mission on the vehicle, item 0 (home on ArduPilot) included."""
+        last = "no attempt made"
+        for _ in range(self.timing.attempts):
+            try:
+                items = await self._download_once()
+                self.stats.downloads += 1
+                return items
+            except _TransferFailed as exc:
+                self.stats.attempts_failed += 1
+                last = str(exc)
+                self._raise_if_link_dead("download")
+                await asyncio.sleep(self.timing.item_timeout)
+        raise MissionError(f"mission download failed after {self.timing.attempts} attempts: {last}")
+
+    async def clear(self) -> None:
+        """MISSION_CLEAR_ALL until the vehicle acknowledges."""
+        msg = self.conn.mav.mission_clear_all_encode(*self._target(), self.mission_type)
+        with self.conn.subscription("MISSION_ACK") as queue:
+            for _ in range(self.timing.retries + 1):
+                self.conn.send(msg)
+                deadline = time.monotonic() + self.timing.step_timeout
+                while (ack := await next_message(queue, deadline)) is not None:
+                    if not self._for_us(ack):
+                        continue
+                    if ack.type == mavlink.MAV_MISSION_ACCEPTED:
+                        return
+                    raise MissionError(f"vehicle refused to clear the mission: "
+                                       f"{enum_name('MAV_MISSION_RESULT', ack.type)}")
+        raise MissionError(f"vehicle did not acknowledge clearing the mission after {self.timing.retries + 1} tries")
+
+    async def set_current(self, seq: int) -> None:
+        """Make ``seq`` the current item; confirmed by MISSION_CURRENT. Alternates the legacy
+        MISSION_SET_CURRENT message and MAV_CMD_DO_SET_MISSION_CURRENT, as autopilots differ."""
+        with self.conn.subscription(("MISSION_CURRENT", "COMMAND_ACK")) as queue:
+            for attempt in range(self.timing.retries + 1):
+                if attempt % 2 == 0:
+                    self.conn.send(self.conn.mav.mission_set_current_encode(*self._target(), seq))
+                else:
+                    self.conn.send(self.conn.mav.command_long_encode(
+                        *self._target(), mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 0, seq, 0, 0, 0, 0, 0, 0))
+                if await self._await_current(queue, seq):
+                    return
+        raise MissionError(f"vehicle did not confirm mission item {seq} as current "
+                           f"after {self.timing.retries + 1} tries")
+
+    # ---- upload
+
+    async def _upload_once(self, items: list[MissionItem]) -> None:
+        n = len(items)
+        t = self.timing
+        with self.conn.subscription(REQUEST_TYPES + ("MISSION_ACK",)) as queue:
+            self._send_count(n)
+            requested: int | None = None  # the seq the vehicle asked for last
+            highest = -1
+            misses = 0
+            while True:
+                timeout = t.step_timeout if requested is None else t.item_timeout
+                msg = await next_message(queue, time.monotonic() + timeout)
+                if msg is None:
+                    misses += 1
+                    budget = t.retries if requested is None else t.item_retries
+                    if misses > budget:
+                        if highest == n - 1:
+                            return  # everything was sent; only the ACK is missing: the read-back decides
+                        nxt = 0 if requested is None else requested
+                        raise _TransferFailed(f"vehicle stopped requesting items (waiting on item {nxt} "
+                                              f"after {misses} tries)")
+                    self.stats.resends += 1
+                    if requested is None:
+                        self._send_count(n)
+                    else:
+                        self.conn.send(items[requested].to_int_msg(self.conn.mav, *self._target()))
+                    continue
+                if not self._for_us(msg):
+                    continue
+                if msg.get_type() == "MISSION_ACK":
+                    if self._upload_ack(msg, highest == n - 1):
+                        return
+                    continue
+                if not 0 <= msg.seq < n:
+                    continue
+                # Both request kinds are answered with MISSION_ITEM_INT (ArduSub asks with the
+                # legacy MISSION_REQUEST and accepts the INT answer).
+                self.conn.send(items[msg.seq].to_int_msg(self.conn.mav, *self._target()))
+                if msg.seq > highest:
+                    highest = msg.seq
+                    misses = 0
+                requested = msg.seq
+
+    def _upload_ack(self, ack, all_sent: bool) -> bool:
+        """True when the upload is complete; raises on a refusal; False for acks to ignore."""
+        result = ack.type
+        if result == mavlink.MAV_MISSION_ACCEPTED:
+            return all_sent  # an ACCEPTED before the last item is a stale one from an earlier transfer
+        if result == mavlink.MAV_MISSION_INVALID_SEQUENCE:
+            return False  # answer to a duplicate; ArduPilot keeps the transfer open
+        name = enum_name("MAV_MISSION_RESULT", result)
+        if result in TRANSIENT_RESULTS:
+            if all_sent and self.verify:
+                return True  # maybe an answer to a re-sent last item after a lost ACK: read back to know
+            raise _TransferFailed(f"vehicle ended the upload: {name}")
+        raise MissionError(f"vehicle refused mission: {name}")
+
+    def _send_count(self, n: int) -> None:
+        self.conn.send(self.conn.mav.mission_count_encode(*self._target(), n, self.mission_type))
+
+    # ---- download
+
+    async def _download_once(self) -> list[MissionItem]:
+        with self.conn.subscription(("MISSION_COUNT", "MISSION_ACK") + ITEM_TYPES) as queue:
+            count = await self._request_count(queue)
+            items: list[MissionItem] = []
+            misses = 0
+            self._request_item(0)
+            while len(items) < count:
+                nxt = len(items)
+                msg = await next_message(queue, time.monotonic() + self.timing.item_timeout)
+                if msg is None:
+                    misses += 1
+                    if misses > self.timing.item_retries:
+                        raise _TransferFailed(f"vehicle did not send item {nxt} of {count} after {misses} tries")
+                    if nxt == 0 and misses % 2 == 0:
+                        self._use_int_requests = not self._use_int_requests  # maybe it only knows one kind
+                    self.stats.resends += 1
+                    self._request_item(nxt)
+                    continue
+                if not self._for_us(msg):
+                    continue
+                mtype = msg.get_type()
+                if mtype == "MISSION_ACK":
+                    if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                        raise _TransferFailed(f"vehicle ended the download: "
+                                              f"{enum_name('MAV_MISSION_RESULT', msg.type)}")
+                    continue
+                if mtype == "MISSION_COUNT":
+                    if msg.count != count:
+                        raise _TransferFailed(f"vehicle's item count changed from {count} to {msg.count}")
+                    continue
+                if msg.seq != nxt:
+                    continue  # a late duplicate of an earlier item, or a stale one
+                if mtype == "MISSION_ITEM":
+                    self._use_int_requests = False  # it answers in the legacy form: ask that way too
+                items.append(MissionItem.from_msg(msg))
+                misses = 0
+                if len(items) < count:
+                    self._request_item(len(items))
+            self.conn.send(self.conn.mav.mission_ack_encode(*self._target(), mavlink.MAV_MISSION_ACCEPTED,
+                                                            self.mission_type))
+            return items
+
+    async def _request_count(self, queue: asyncio.Queue) -> int:
+        msg_out = self.conn.mav.mission_request_list_encode(*self._target(), self.mission_type)
+        for _ in range(self.timing.retries + 1):
+            self.conn.send(msg_out)
+            deadline = time.monotonic() + self.timing.step_timeout
+            while (msg := await next_message(queue, deadline)) is not None:
+                if not self._for_us(msg):
+                    continue
+                if msg.get_type() == "MISSION_COUNT":
+                    return msg.count
+                if msg.get_type() == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                    raise _TransferFailed(f"vehicle refused the download: "
+                                          f"{enum_name('MAV_MISSION_RESULT', msg.type)}")
+            self.stats.resends += 1
+        raise _TransferFailed(f"no MISSION_COUNT after {self.timing.retries + 1} requests")
+
+    def _request_item(self, seq: int) -> None:
+        encode = (self.conn.mav.mission_request_int_encode if self._use_int_requests
+                  else self.conn.mav.mission_request_encode)
+        self.conn.send(encode(*self._target(), seq, self.mission_type))
+
+    # ---- helpers
+
+    async def _await_current(self, queue: asyncio.Queue, seq: int) -> bool:
+        deadline = time.monotonic() + self.timing.step_timeout
+        while (msg := await next_message(queue, deadline)) is not None:
+            if msg.get_type() == "MISSION_CURRENT" and msg.seq == seq:
+                return True
+            if (msg.get_type() == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT
+                    and msg.result not in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS,
+                                           mavlink.MAV_RESULT_UNSUPPORTED)):
+                raise MissionError(f"vehicle refused mission item {seq} as current: "
+                                   f"{enum_name('MAV_RESULT', msg.result)}")
+        return False
+
+    def _target(self) -> tuple[int, int]:
+        return self.conn.target_system, self.target_component
+
+    def _for_us(self, msg) -> bool:
+        """Mission messages addressed to us (or broadcast) and of our mission type."""
+        if getattr(msg, "target_system", 0) not in (0, self.conn.source_system):
+            return False
+        if getattr(msg, "target_component", 0) not in (0, self.conn.source_component):
+            return False
+        return getattr(msg, "mission_type", 0) == self.mission_type
+
+    def _check_numbering(self, items: list[MissionItem]) -> None:
+        for index, item in enumerate(items):
+            if item.seq != index:
+                raise MissionError(f"mission items must be numbered 0..{len(items) - 1}: "
+                                   f"item {index} has seq {item.seq}")
+            if item.mission_type != self.mission_type:
+                raise MissionError(f"item {index} has mission_type {item.mission_type}, "
+                                   f"this client transfers type {self.mission_type}")
+
+    def _raise_if_link_dead(self, what: str) -> None:
+        if not self.conn.vehicle_alive:
+            raise MissionError(f"mission {what} failed: no heartbeat from the vehicle for "
+                               f"{self.conn.seconds_since_heartbeat:.1f} s")
+
