@@ -29,6 +29,7 @@ class PeerConfig:
     legacy_items: bool = False  # answer MISSION_REQUEST_INT with the legacy MISSION_ITEM
     ignore_int_requests: bool = False  # an old vehicle that only knows MISSION_REQUEST
     home: tuple[int, int, float] | None = None  # item 0 reads back as this home (ArduPilot)
+    keep_only: int | None = None  # silently store only the first N items, yet ACK ACCEPTED
     drop_command_acks: int = 0  # lose the first N COMMAND_ACKs (to exercise retries)
     mission_current_period: float = 0.5
     signing_key: bytes | None = None
@@ -86,8 +87,11 @@ class ScriptedVehicle:
     async def start_tcp(self) -> int:
         async def on_client(reader, writer):
             self._transport = writer
-            while data := await reader.read(4096):
-                self.feed(data)
+            try:
+                while data := await reader.read(4096):
+                    self.feed(data)
+            except (asyncio.CancelledError, ConnectionError):
+                pass
             self._transport = None
 
         self._server = await asyncio.start_server(on_client, "127.0.0.1", 0)
@@ -238,7 +242,7 @@ class ScriptedVehicle:
         item.update(x=x, y=y)
         rx["items"].append(item)
         if len(rx["items"]) == rx["count"]:
-            self.mission = rx["items"]
+            self.mission = rx["items"][: self.config.keep_only]
             self._rx = None
             self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)
         else:

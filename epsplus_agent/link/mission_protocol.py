@@ -153,7 +153,8 @@ def _item_difference(a: MissionItem, b: MissionItem, alt_tol: float) -> str | No
         return f"command {b.command} seq {b.seq}, sent {a.command} seq {a.seq}"
     if FRAME_ALIASES.get(a.frame, a.frame) != FRAME_ALIASES.get(b.frame, b.frame):
         return f"frame {b.frame}, sent {a.frame}"
-    if a.encoded_xy() != b.encoded_xy():
+    scale = xy_scale(a.frame)
+    if not (_xy_equal(a.x, b.x, scale) and _xy_equal(a.y, b.y, scale)):
         return f"position {b.encoded_xy()}, sent {a.encoded_xy()}"
     if not (abs(a.z - b.z) <= alt_tol or (math.isnan(a.z) and math.isnan(b.z))):
         return f"z {b.z}, sent {a.z}"
@@ -200,13 +201,14 @@ class MissionClient:
 
     def __init__(self, conn: MavConnection, *, timing: MissionTiming = MissionTiming(),
                  target_component: int = 1, mission_type: int = 0, home_item: bool = True,
-                 verify: bool = True):
+                 verify: bool = True, speculative: bool = True):
         self.conn = conn
         self.timing = timing
         self.target_component = target_component
         self.mission_type = mission_type
         self.home_item = home_item
         self.verify = verify
+        self.speculative = speculative
         self.stats = TransferStats()
         self._use_int_requests = True
 
@@ -290,6 +292,7 @@ class MissionClient:
             self._send_count(n)
             requested: int | None = None  # the seq the vehicle asked for last
             highest = -1
+            sent_last = n == 0  # the last item has gone out at least once
             misses = 0
             while True:
                 timeout = t.step_timeout if requested is None else t.item_timeout
@@ -298,7 +301,7 @@ class MissionClient:
                     misses += 1
                     budget = t.retries if requested is None else t.item_retries
                     if misses > budget:
-                        if highest == n - 1:
+                        if sent_last:
                             return  # everything was sent; only the ACK is missing: the read-back decides
                         nxt = 0 if requested is None else requested
                         raise _TransferFailed(f"vehicle stopped requesting items (waiting on item {nxt} "
@@ -307,12 +310,12 @@ class MissionClient:
                     if requested is None:
                         self._send_count(n)
                     else:
-                        self.conn.send(items[requested].to_int_msg(self.conn.mav, *self._target()))
+                        sent_last |= self._resend_items(items, requested) == n - 1
                     continue
                 if not self._for_us(msg):
                     continue
                 if msg.get_type() == "MISSION_ACK":
-                    if self._upload_ack(msg, highest == n - 1):
+                    if self._upload_ack(msg, sent_last):
                         return
                     continue
                 if not 0 <= msg.seq < n:
@@ -320,10 +323,25 @@ class MissionClient:
                 # Both request kinds are answered with MISSION_ITEM_INT (ArduSub asks with the
                 # legacy MISSION_REQUEST and accepts the INT answer).
                 self.conn.send(items[msg.seq].to_int_msg(self.conn.mav, *self._target()))
+                sent_last |= msg.seq == n - 1
                 if msg.seq > highest:
                     highest = msg.seq
                     misses = 0
                 requested = msg.seq
+
+    def _resend_items(self, items: list[MissionItem], requested: int) -> int:
+        """Re-send the requested item and, if ``speculative``, the one after; returns the last seq sent.
+
+        After a silence either our item or the vehicle's next request was lost. ArduPilot accepts the
+        item it expects next whether or not its request arrived (any other seq gets an ignorable
+        INVALID_SEQUENCE), so sending both recovers from either loss in one round trip instead of
+        waiting for the vehicle's own re-request (about 1 s on ArduPilot).
+        """
+        self.conn.send(items[requested].to_int_msg(self.conn.mav, *self._target()))
+        if self.speculative and requested + 1 < len(items):
+            self.conn.send(items[requested + 1].to_int_msg(self.conn.mav, *self._target()))
+            return requested + 1
+        return requested
 
     def _upload_ack(self, ack, all_sent: bool) -> bool:
         """True when the upload is complete; raises on a refusal; False for acks to ignore."""
