@@ -29,8 +29,12 @@ class RunResult:
 
 def run(world: GridMap, energy: EnergyModel = EnergyModel(), sensor_range_m: float = 5.0,
         beams: int = 72, strategy: str = "epsplus", max_steps: int | None = None,
-        **planner_options) -> RunResult:
-    """Cover ``world`` from its dock; stops at the planner's end (or ``max_steps``, a safety net)."""
+        partial: bool = False, **planner_options) -> RunResult:
+    """Cover ``world`` from its dock; stops at the planner's end.
+
+    ``max_steps`` is a safety net (an error when hit), or with ``partial`` a deliberate cut-off
+    (benchmarks time a run in progress).
+    """
     cfg = PlannerConfig(shape=world.shape, dock=world.dock, cell_m=world.cell_m, energy=energy,
                         strategy=strategy, **planner_options)
     planner = EpsilonStarPlus(cfg)
@@ -49,6 +53,8 @@ def run(world: GridMap, energy: EnergyModel = EnergyModel(), sensor_range_m: flo
         if planner.needs_recharge:
             planner.recharge()
     else:
+        if partial:
+            return result
         raise RuntimeError(f"planner did not finish within {limit} steps")
     return result
 
