@@ -373,3 +373,39 @@ async def test_require_signing_without_a_key_is_a_user_error():
             await MavConnection.open(f"tcp:127.0.0.1:{port}", require_signing=True)
     finally:
         await vehicle.stop()
+
+
+# ---------------------------------------------------------------- hostile input
+
+
+async def test_random_and_mutated_frames_never_break_the_reader():
+    import random
+
+    rng = random.Random(5)
+    async with linked() as (vehicle, conn):
+        good = [bytes(m.pack(vehicle.mav)) for m in (
+            vehicle.mav.heartbeat_encode(12, 3, 0x51, 19, 3),
+            vehicle.mav.global_position_int_encode(1, 473977420, 85455940, 0, -2000, 0, 0, 0, 0),
+            vehicle.mav.mission_request_encode(240, 191, 3, 0),
+            vehicle.mav.statustext_encode(6, b"EKF3 IMU0 is using GPS"))]
+        for i in range(5000):
+            frame = bytearray(rng.choice(good))
+            kind = i % 4
+            if kind == 0:
+                frame[rng.randrange(len(frame))] = rng.randrange(256)  # flip a byte
+            elif kind == 1:
+                frame = frame[: rng.randrange(1, len(frame))]  # cut short
+            elif kind == 2:
+                frame[1] = rng.randrange(256)  # wrong length
+            else:
+                frame = bytearray(rng.randbytes(rng.randrange(1, 60)))  # noise
+            vehicle.send_raw(bytes(frame))
+            if i % 200 == 0:
+                await asyncio.sleep(0)
+        queue = conn.subscribe("STATUSTEXT")
+        vehicle.send_raw(bytes(300))  # complete any half frame a bogus length left pending
+        for _ in range(3):
+            vehicle.mav.statustext_send(6, b"still here")
+        msg = await asyncio.wait_for(queue.get(), 3)
+        assert msg.text == "still here"
+        assert conn.stats.bad_frames > 1000

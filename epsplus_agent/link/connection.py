@@ -499,15 +499,21 @@ class MavConnection:
             await asyncio.sleep(0.005)
 
     def _on_readable(self) -> None:
-        try:
-            for _ in range(512):  # bounded so a flood cannot starve the loop
+        for _ in range(512):  # bounded so a flood cannot starve the loop
+            try:
                 msg = self._master.recv_msg()
-                if msg is None:
-                    break
+            except (OSError, ConnectionError) as exc:
+                self._stream_lost(str(exc))
+                return
+            except Exception:  # hostile input must never take the reader down
+                self.stats.bad_frames += 1
+                continue
+            if msg is None:
+                break
+            try:
                 self._handle(msg)
-        except (OSError, ConnectionError) as exc:
-            self._stream_lost(str(exc))
-            return
+            except Exception:
+                self.stats.bad_frames += 1
         self._check_stream_eof()
         self._watch_fd()
 
