@@ -409,3 +409,22 @@ async def test_random_and_mutated_frames_never_break_the_reader():
         msg = await asyncio.wait_for(queue.get(), 3)
         assert msg.text == "still here"
         assert conn.stats.bad_frames > 1000
+
+
+async def test_udpin_answers_the_vehicle_at_the_address_it_came_from():
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    sock.close()
+    conn = await MavConnection.open(f"udpin:127.0.0.1:{port}", heartbeat_rate=20)
+    vehicle = ScriptedVehicle(PeerConfig(heartbeat_period=0.05))
+    vehicle_port = await vehicle.start_udp()
+    try:
+        vehicle._addr = ("127.0.0.1", port)  # the vehicle sends first, as udpout does
+        await conn.wait_heartbeat(2)
+        assert await until(lambda: vehicle.of_type("HEARTBEAT"))
+        await conn.set_mode("STABILIZE")
+        assert vehicle.custom_mode == 0 and vehicle_port
+    finally:
+        await conn.close()
+        await vehicle.stop()
