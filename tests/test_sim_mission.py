@@ -1,0 +1,214 @@
+"""Mission protocol edge cases against the emulator, in lock-step over the in-process pair."""
+from __future__ import annotations
+
+import pytest
+
+from epsplus_agent.world import map_from_text
+from sim import Emulator, EmulatorConfig, MissionServerConfig
+from sim.mavlink import mav
+from sim.testclient import MavClient
+
+MAP = "..........\n..........\n..........\nD.........\n"
+
+
+async def make(**kw):
+    emu = Emulator(EmulatorConfig(world=map_from_text(MAP), lockstep=True, **kw))
+    await emu.start([])
+    return emu, MavClient(emu.open_inprocess())
+
+
+def wp(client, emu, seq, north, east, frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=mav.MAV_CMD_NAV_WAYPOINT):
+    lat, lon = emu.geo.to_global(north, east)
+    return client.mav.mission_item_int_encode(1, 1, seq, frame, command, 0, 1, 0, 0, 0, 0,
+                                              int(round(lat * 1e7)), int(round(lon * 1e7)), -2.0)
+
+
+def requests(msgs):
+    return [m for m in msgs if m.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT")]
+
+
+async def upload(client, emu, points, item=None):
+    """Answer each request; returns the final MISSION_ACK."""
+    item = item or (lambda s: wp(client, emu, s, *([(0, 0)] + points)[s]))
+    client.send(client.mav.mission_count_encode(1, 1, len(points) + 1))
+    for _ in range(200):
+        for m in await client.collect(emu, 0.05):
+            if m.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
+                client.send(item(m.seq))
+            elif m.get_type() == "MISSION_ACK":
+                return m
+    return None
+
+
+async def test_upload_uses_legacy_request_and_ends_with_ack_and_statustext():
+    emu, c = await make()
+    ack = await upload(c, emu, [(0, 3), (2, 3)])
+    assert ack.type == mav.MAV_MISSION_ACCEPTED
+    kinds = {m.get_type() for m in c.received if m.get_type().startswith("MISSION_REQUEST")}
+    assert kinds == {"MISSION_REQUEST"}
+    assert any(m.get_type() == "STATUSTEXT" and m.text == "Flight plan received" for m in c.received)
+    assert len(emu.truth.mission_items) == 2
+
+
+async def test_request_int_when_configured_and_legacy_mission_item_accepted():
+    emu, c = await make(mission=MissionServerConfig(request_int=True))
+
+    def legacy(seq):  # float lat/lon (a float32 holds longitude to ~1 m only), then local NED metres
+        if seq == 2:
+            return c.mav.mission_item_encode(1, 1, seq, mav.MAV_FRAME_LOCAL_NED, 16, 0, 1, 0, 0, 0, 0, 2.0, 0.0, 2.0)
+        lat, lon = emu.geo.to_global(seq * 1.0, 0.0)
+        return c.mav.mission_item_encode(1, 1, seq, 3, 16, 0, 1, 0, 0, 0, 0, lat, lon, -2.0)
+
+    ack = await upload(c, emu, [(1, 0), (2, 0)], legacy)
+    assert ack.type == mav.MAV_MISSION_ACCEPTED
+    assert {m.get_type() for m in requests(c.received)} == {"MISSION_REQUEST_INT"}
+    first, second = emu.truth.mission_items
+    north, east = emu.geo.to_local(first.x / 1e7, first.y / 1e7)
+    assert north == pytest.approx(1.0, abs=0.5) and east == pytest.approx(0.0, abs=1.5)
+    assert (second.frame, second.x, second.y) == (mav.MAV_FRAME_LOCAL_NED, 20000, 0)  # metres * 1e4
+
+
+async def test_silence_gets_re_requests_then_cancel_after_8s():
+    emu, c = await make()
+    c.send(c.mav.mission_count_encode(1, 1, 3))
+    msgs = await c.collect(emu, 3.5)
+    reqs = requests(msgs)
+    assert len(reqs) == 4 and all(r.seq == 0 for r in reqs)  # at 0, ~1, ~2, ~3 s
+    msgs = await c.collect(emu, 5.0)
+    acks = [m for m in msgs if m.get_type() == "MISSION_ACK"]
+    assert [a.type for a in acks] == [mav.MAV_MISSION_OPERATION_CANCELLED]
+    assert emu.mission.upload is None and emu.truth.mission_items == ()
+
+
+async def test_partial_upload_keeps_the_old_mission():
+    emu, c = await make()
+    assert (await upload(c, emu, [(0, 1)])).type == mav.MAV_MISSION_ACCEPTED
+    c.send(c.mav.mission_count_encode(1, 1, 4))
+    await c.wait_for(emu, "MISSION_REQUEST")
+    c.send(wp(c, emu, 0, 0, 0))
+    await c.wait_for(emu, "MISSION_REQUEST", cond=lambda m: m.seq == 1)
+    msgs = await c.collect(emu, 9.0)
+    assert any(m.get_type() == "MISSION_ACK" and m.type == mav.MAV_MISSION_OPERATION_CANCELLED for m in msgs)
+    assert len(emu.truth.mission_items) == 1
+
+
+async def test_out_of_sequence_item_is_nacked_but_transfer_stays_open():
+    emu, c = await make()
+    c.send(c.mav.mission_count_encode(1, 1, 2))
+    await c.wait_for(emu, "MISSION_REQUEST")
+    c.send(wp(c, emu, 1, 0, 1))  # seq 0 was asked for
+    ack = await c.wait_for(emu, "MISSION_ACK", timeout_s=0.5)
+    assert ack.type == mav.MAV_MISSION_INVALID_SEQUENCE
+    c.send(wp(c, emu, 0, 0, 0))
+    req = await c.wait_for(emu, "MISSION_REQUEST", cond=lambda m: m.seq == 1)
+    assert req is not None
+    c.send(wp(c, emu, 1, 0, 1))
+    ack = await c.wait_for(emu, "MISSION_ACK")
+    assert ack.type == mav.MAV_MISSION_ACCEPTED
+
+
+async def test_second_uploader_is_denied():
+    emu, c = await make()
+    other = MavClient(emu.open_inprocess("gcs"), sysid=255)
+    c.send(c.mav.mission_count_encode(1, 1, 3))
+    await c.wait_for(emu, "MISSION_REQUEST")
+    other.send(other.mav.mission_count_encode(1, 1, 2))
+    ack = await other.wait_for(emu, "MISSION_ACK", timeout_s=0.5)
+    assert ack.type == mav.MAV_MISSION_DENIED
+    assert emu.mission.upload is not None and emu.mission.upload.count == 3
+
+
+async def test_too_many_items_is_no_space():
+    emu, c = await make(mission=MissionServerConfig(capacity=10))
+    c.send(c.mav.mission_count_encode(1, 1, 11))
+    ack = await c.wait_for(emu, "MISSION_ACK", timeout_s=0.5)
+    assert ack.type == mav.MAV_MISSION_NO_SPACE
+
+
+@pytest.mark.parametrize("mutate, expected", [
+    (dict(frame=mav.MAV_FRAME_BODY_FRD), mav.MAV_MISSION_UNSUPPORTED_FRAME),
+    (dict(command=mav.MAV_CMD_NAV_TAKEOFF), mav.MAV_MISSION_UNSUPPORTED),
+    (dict(x=91 * 10 ** 7), mav.MAV_MISSION_INVALID_PARAM5_X),
+    (dict(y=-181 * 10 ** 7), mav.MAV_MISSION_INVALID_PARAM6_Y),
+])
+async def test_bad_items_end_the_upload_with_the_right_result(mutate, expected):
+    emu, c = await make()
+
+    def item(seq):
+        m = wp(c, emu, seq, 0, seq)
+        if seq == 1:
+            for k, v in mutate.items():
+                setattr(m, k, v)
+        return m
+
+    ack = await upload(c, emu, [(0, 1), (0, 2)], item)
+    assert ack.type == expected
+    assert emu.mission.upload is None and emu.truth.mission_items == ()
+
+
+async def test_download_answers_each_request_kind_in_its_own_kind_and_item0_is_home():
+    emu, c = await make()
+    await upload(c, emu, [(0, 3), (2, 3)])
+    c.send(c.mav.mission_request_list_encode(1, 1))
+    count = await c.wait_for(emu, "MISSION_COUNT")
+    assert count.count == 3
+    c.send(c.mav.mission_request_int_encode(1, 1, 1))
+    item_int = await c.wait_for(emu, "MISSION_ITEM_INT")
+    c.send(c.mav.mission_request_encode(1, 1, 2))
+    item = await c.wait_for(emu, "MISSION_ITEM")
+    c.send(c.mav.mission_request_int_encode(1, 1, 0))
+    home = await c.wait_for(emu, "MISSION_ITEM_INT", cond=lambda m: m.seq == 0)
+    assert item_int.seq == 1 and item_int.frame == 6 and item_int.z == pytest.approx(-2.0)
+    lat, lon = emu.geo.to_global(2, 3)
+    assert item.seq == 2 and item.x == pytest.approx(lat, abs=2e-5) and item.y == pytest.approx(lon, abs=2e-5)  # float32
+    assert (home.x, home.y) == (round(emu.cfg.home_lat * 1e7), round(emu.cfg.home_lon * 1e7))
+    c.send(c.mav.mission_request_int_encode(1, 1, 7))
+    assert (await c.wait_for(emu, "MISSION_ACK")).type == mav.MAV_MISSION_INVALID_SEQUENCE
+
+
+async def test_clear_all_and_auto_refused_with_empty_mission():
+    emu, c = await make()
+    await upload(c, emu, [(0, 3)])
+    c.send(c.mav.mission_clear_all_encode(1, 1))
+    assert (await c.wait_for(emu, "MISSION_ACK")).type == mav.MAV_MISSION_ACCEPTED
+    c.send(c.mav.command_long_encode(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0))
+    ack = await c.wait_for(emu, "COMMAND_ACK")
+    assert ack.result == mav.MAV_RESULT_FAILED and emu.truth.mode == "MANUAL"
+
+
+async def test_set_current_by_message_and_by_command():
+    emu, c = await make()
+    await upload(c, emu, [(0, 1), (0, 2), (0, 3)])
+    c.send(c.mav.mission_set_current_encode(1, 1, 3))
+    cur = await c.wait_for(emu, "MISSION_CURRENT", cond=lambda m: m.seq == 3)
+    assert cur.total == 3
+    c.send(c.mav.command_long_encode(1, 1, mav.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 2, 0, 0, 0, 0, 0, 0))
+    assert (await c.wait_for(emu, "COMMAND_ACK")).result == mav.MAV_RESULT_ACCEPTED
+    assert emu.truth.mission_seq == 2
+    c.send(c.mav.command_long_encode(1, 1, mav.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 9, 0, 0, 0, 0, 0, 0))
+    assert (await c.wait_for(emu, "COMMAND_ACK")).result == mav.MAV_RESULT_DENIED
+
+
+async def test_fence_and_rally_are_empty_and_refused():
+    emu, c = await make()
+    c.send(c.mav.mission_request_list_encode(1, 1, mav.MAV_MISSION_TYPE_FENCE))
+    count = await c.wait_for(emu, "MISSION_COUNT")
+    assert count.count == 0 and count.mission_type == mav.MAV_MISSION_TYPE_FENCE
+    c.send(c.mav.mission_count_encode(1, 1, 2, mav.MAV_MISSION_TYPE_RALLY))
+    assert (await c.wait_for(emu, "MISSION_ACK")).type == mav.MAV_MISSION_UNSUPPORTED
+
+
+async def test_new_mission_while_flying_keeps_flying_and_current_seq():
+    emu, c = await make()
+    await upload(c, emu, [(0, 2), (0, 4), (0, 6), (0, 8)])
+    c.send(c.mav.command_long_encode(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    c.send(c.mav.command_long_encode(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0))
+    await c.wait_for(emu, "MISSION_ITEM_REACHED", timeout_s=20, cond=lambda m: m.seq == 1)
+    assert emu.truth.mission_seq == 2
+    ack = await upload(c, emu, [(0, 2), (2, 4), (2, 6)])  # replan: same length prefix, new tail
+    assert ack.type == mav.MAV_MISSION_ACCEPTED
+    t = emu.truth
+    assert t.mode == "AUTO" and t.armed and t.mission_seq == 2 and len(t.mission_items) == 3
+    done = await c.wait_for(emu, "MISSION_ITEM_REACHED", timeout_s=40, cond=lambda m: m.seq == 3)
+    assert done is not None
+    assert emu.truth.north == pytest.approx(2.0, abs=0.25) and emu.truth.east == pytest.approx(6.0, abs=0.25)
