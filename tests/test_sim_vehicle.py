@@ -1,0 +1,268 @@
+"""Identity, modes, streams, flight, collisions, sonar and battery of the emulated vehicle."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from epsplus_agent.geometry import cast_ray
+from epsplus_agent.world import map_from_text
+from sim import BatteryConfig, Emulator, EmulatorConfig, FaultConfig
+from sim.mavlink import mav
+from sim.testclient import MavClient
+
+OPEN = "..........\n..........\n..........\n..........\nD.........\n"
+# Known map for the sonar: dock (4, 2); a wall 2 cells north of the dock, a pillar east.
+SONAR = (
+    "..........\n"
+    "..........\n"
+    "#####.....\n"
+    "..........\n"
+    "..D..#....\n"
+    "..........\n"
+)
+
+
+async def make(text=OPEN, **kw):
+    emu = Emulator(EmulatorConfig(world=map_from_text(text), lockstep=True, **kw))
+    await emu.start([])
+    return emu, MavClient(emu.open_inprocess())
+
+
+def cmd(c, command, *params):
+    p = list(params) + [0.0] * (7 - len(params))
+    c.send(c.mav.command_long_encode(1, 1, command, 0, *p))
+
+
+async def fly(c, emu, points, speed=None):
+    """Upload a GLOBAL_RELATIVE_ALT_INT mission (with an optional DO_CHANGE_SPEED), arm, AUTO."""
+    items = [(16, 0.0, 0, 0)]
+    if speed is not None:
+        items.append((178, speed, None, None))
+    items += [(16, 0.0, n, e) for n, e in points]
+
+    def item(seq):
+        command, p2, n, e = items[seq]
+        lat, lon = emu.geo.to_global(n or 0.0, e or 0.0)
+        frame = 2 if command == 178 else 6
+        return c.mav.mission_item_int_encode(1, 1, seq, frame, command, 0, 1, 0, p2, 0, 0,
+                                             int(round(lat * 1e7)), int(round(lon * 1e7)), -2.0)
+
+    c.send(c.mav.mission_count_encode(1, 1, len(items)))
+    while True:
+        m = await c.wait_for(emu, "MISSION_REQUEST", timeout_s=0.5)
+        if m is None:
+            break
+        c.send(item(m.seq))
+    cmd(c, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    cmd(c, mav.MAV_CMD_DO_SET_MODE, 1, 3)
+    await c.collect(emu, 0.1)
+
+
+async def test_heartbeat_identity_and_boot_state():
+    emu, c = await make()
+    hb = await c.wait_for(emu, "HEARTBEAT")
+    assert (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode) == (
+        mav.MAV_TYPE_SUBMARINE, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0x51, 19)
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1 and hb.get_header().mlen >= 9
+    beats = [m for m in await c.collect(emu, 5.0) if m.get_type() == "HEARTBEAT"]
+    assert len(beats) == 5  # 1 Hz of simulated time
+
+
+async def test_arm_mode_change_and_force_disarm_are_acked():
+    emu, c = await make()
+    cmd(c, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert (await c.wait_for(emu, "COMMAND_ACK")).result == mav.MAV_RESULT_ACCEPTED
+    c.send(c.mav.set_mode_encode(1, 1, 16))  # legacy SET_MODE to POSHOLD
+    assert (await c.wait_for(emu, "COMMAND_ACK")).result == mav.MAV_RESULT_ACCEPTED
+    hb = await c.wait_for(emu, "HEARTBEAT", cond=lambda m: m.custom_mode == 16)
+    assert hb.base_mode == 0xD1
+    cmd(c, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+    assert (await c.wait_for(emu, "COMMAND_ACK")).result == mav.MAV_RESULT_ACCEPTED
+    assert not emu.truth.armed
+    cmd(c, 31999)
+    assert (await c.wait_for(emu, "COMMAND_ACK")).result == mav.MAV_RESULT_UNSUPPORTED
+
+
+async def test_default_rates_and_local_position_only_after_request():
+    emu, c = await make()
+    await c.collect(emu, 1.0)
+    msgs = await c.collect(emu, 10.0)
+    count = {k: sum(m.get_type() == k for m in msgs) / 10.0 for k in
+             ("ATTITUDE", "VFR_HUD", "BATTERY_STATUS", "GLOBAL_POSITION_INT", "RANGEFINDER", "SYS_STATUS",
+              "MISSION_CURRENT", "OBSTACLE_DISTANCE", "LOCAL_POSITION_NED")}
+    assert count == {"ATTITUDE": 10, "VFR_HUD": 10, "BATTERY_STATUS": 3, "GLOBAL_POSITION_INT": 3,
+                     "RANGEFINDER": 3, "SYS_STATUS": 2, "MISSION_CURRENT": 2, "OBSTACLE_DISTANCE": 4,
+                     "LOCAL_POSITION_NED": 0}
+    cmd(c, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0)
+    assert (await c.wait_for(emu, "COMMAND_ACK")).result == mav.MAV_RESULT_ACCEPTED
+    msgs = await c.collect(emu, 10.0)
+    assert sum(m.get_type() == "LOCAL_POSITION_NED" for m in msgs) == pytest.approx(40, abs=1)  # 4 Hz once asked
+    c.send(c.mav.request_data_stream_encode(1, 1, mav.MAV_DATA_STREAM_EXTRA1, 1, 1))
+    msgs = await c.collect(emu, 10.0)
+    assert sum(m.get_type() == "ATTITUDE" for m in msgs) == pytest.approx(10, abs=1)
+    cmd(c, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert await c.wait_for(emu, "AUTOPILOT_VERSION", timeout_s=0.2) is not None
+    cmd(c, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION)
+    home = await c.wait_for(emu, "HOME_POSITION", timeout_s=0.2)
+    assert home.latitude == round(emu.cfg.home_lat * 1e7)
+
+
+async def test_ekf_delay_refuses_auto_and_guided_until_ready():
+    emu, c = await make(ekf_ready_after_s=35.0)
+    cmd(c, mav.MAV_CMD_DO_SET_MODE, 1, 4)
+    assert (await c.wait_for(emu, "COMMAND_ACK")).result == mav.MAV_RESULT_FAILED
+    st = await c.wait_for(emu, "STATUSTEXT", timeout_s=40, cond=lambda m: "EKF3 IMU0 is using GPS" in m.text)
+    assert st is not None and emu.sim_time == pytest.approx(35.0, abs=0.1)
+    cmd(c, mav.MAV_CMD_DO_SET_MODE, 1, 4)
+    assert (await c.wait_for(emu, "COMMAND_ACK")).result == mav.MAV_RESULT_ACCEPTED
+
+
+async def test_auto_flies_the_mission_reports_progress_and_holds_after_the_end():
+    emu, c = await make()
+    await fly(c, emu, [(0, 4), (3, 4)])
+    msgs = await c.collect(emu, 25.0)
+    reached = [m.seq for m in msgs if m.get_type() == "MISSION_ITEM_REACHED"]
+    texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
+    assert reached == [1, 2] and "Reached command #2" in texts
+    cur = [m for m in msgs if m.get_type() == "MISSION_CURRENT"]
+    assert cur[0].mission_state == 3 and cur[-1].mission_state == 5 and cur[-1].total == 2
+    t = emu.truth
+    assert t.mode == "AUTO" and t.armed and t.collisions == 0
+    assert (t.north, t.east) == pytest.approx((3.0, 4.0), abs=0.2)
+    assert t.distance_m == pytest.approx(7.0, abs=0.5)
+    gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"][-1]
+    assert gpi.relative_alt == -2000  # depth is negative relative altitude
+
+
+async def test_speed_follows_wpnav_default_and_do_change_speed():
+    for speed, expect in ((None, 1.0), (0.5, 0.5)):
+        emu, c = await make()
+        await fly(c, emu, [(0, 9)], speed=speed)
+        await c.collect(emu, 5.0)
+        assert emu.truth.speed == pytest.approx(expect, abs=0.02)
+
+
+async def test_corners_are_not_cut():
+    emu, c = await make()
+    await fly(c, emu, [(0, 3), (3, 3), (3, 6)])
+    await c.collect(emu, 40.0)
+    path = emu.truth.path
+    # Between the two turns the vehicle stays within 0.25 m of the legs it was given.
+    for _t, n, e in path:
+        d = min(abs(n) if e <= 3 else 99, abs(e - 3) if 0 <= n <= 3 else 99, abs(n - 3) if e >= 3 else 99)
+        assert d < 0.25, (n, e)
+    assert emu.truth.mission_complete
+
+
+async def test_hitting_an_obstacle_stops_counts_and_warns():
+    emu, c = await make("..........\n.....#....\nD....#....\n")
+    await fly(c, emu, [(0, 8)])
+    msgs = await c.collect(emu, 20.0)
+    t = emu.truth
+    assert t.collisions == 1
+    assert t.east == pytest.approx(4.5, abs=0.01) and t.cell == (2, 4)
+    warn = [m for m in msgs if m.get_type() == "STATUSTEXT" and m.text.startswith("Collision")]
+    assert len(warn) == 1 and warn[0].severity == mav.MAV_SEVERITY_WARNING
+
+
+async def test_guided_position_target_local_and_global():
+    emu, c = await make()
+    cmd(c, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    cmd(c, mav.MAV_CMD_DO_SET_MODE, 1, 4)
+    await c.collect(emu, 0.2)
+    c.send(c.mav.set_position_target_local_ned_encode(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0x0FF8,
+                                                      2.0, 3.0, 2.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    await c.collect(emu, 15.0)
+    assert (emu.truth.north, emu.truth.east) == pytest.approx((2.0, 3.0), abs=0.05)
+    lat, lon = emu.geo.to_global(0.0, 1.0)
+    c.send(c.mav.set_position_target_global_int_encode(0, 1, 1, 6, 0x0FF8, int(lat * 1e7), int(lon * 1e7),
+                                                       -2.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    await c.collect(emu, 15.0)
+    assert (emu.truth.north, emu.truth.east) == pytest.approx((0.0, 1.0), abs=0.05)
+
+
+async def test_sonar_sees_the_known_map():
+    emu, c = await make(SONAR)
+    od = await c.wait_for(emu, "OBSTACLE_DISTANCE")
+    assert (od.increment, od.frame, od.max_distance) == (5, mav.MAV_FRAME_BODY_FRD, 500)
+    # Heading north from the dock centre: the wall's south face is 1.5 m north; the pillar's
+    # west face 2.5 m east; south and west see nothing within 5 m (map edge 1.5 m south is "blocked").
+    assert od.distances[0] == 150 and od.distances[18] == 250
+    assert od.distances[36] == 150  # map edge below row 5 counts as a wall
+    assert od.distances[54] == 250  # west: the map edge is 2.5 m away
+    ds = {}
+    for m in await c.collect(emu, 0.4):
+        if m.get_type() == "DISTANCE_SENSOR":
+            ds[m.orientation] = m
+    assert ds[mav.MAV_SENSOR_ROTATION_NONE].current_distance == 150
+    assert ds[mav.MAV_SENSOR_ROTATION_YAW_90].current_distance == 250
+    assert ds[mav.MAV_SENSOR_ROTATION_PITCH_270].id == 0 and ds[25].current_distance == 800  # 10 m water, 2 m deep
+    diag = round(cast_ray(emu.world.blocked, (2.5, 4.5), 45.0, 5.0) * 100)
+    assert ds[mav.MAV_SENSOR_ROTATION_YAW_45].current_distance == diag == round(1.5 * math.sqrt(2) * 100)
+    rf = await c.wait_for(emu, "RANGEFINDER")
+    assert rf.distance == pytest.approx(8.0)
+
+
+async def test_sonar_reports_max_plus_one_when_nothing_is_in_range():
+    big = "\n".join(["." * 21] * 21)
+    emu, c = await make(big, start_cell=(10, 10))
+    od = await c.wait_for(emu, "OBSTACLE_DISTANCE")
+    assert set(od.distances) == {501}
+
+
+async def test_sensor_dropout_and_noise_are_reported_not_true():
+    emu, c = await make(SONAR, faults=FaultConfig(sensor_dropout=0.5, range_noise_m=0.05, seed=3))
+    ods = [m for m in await c.collect(emu, 5.0) if m.get_type() == "OBSTACLE_DISTANCE"]
+    fronts = [m.distances[0] for m in ods]
+    assert 65535 in fronts and any(v not in (150, 65535) for v in fronts)
+
+
+def test_energy_per_metre_coverage_is_about_twice_transit():
+    cfg = BatteryConfig()
+    ratio = cfg.energy_per_metre(0.5) / cfg.energy_per_metre(1.0)
+    assert 1.8 <= ratio <= 2.2
+
+
+async def test_measured_drain_per_metre_coverage_vs_transit():
+    per_m = {}
+    for speed in (0.5, 1.0):
+        emu, c = await make("." * 40 + "\n" + "D" + "." * 39 + "\n")
+        await fly(c, emu, [(0, 30)], speed=speed)
+        await c.collect(emu, 3.0)  # past the acceleration
+        e0, d0 = emu.truth.energy_j, emu.truth.distance_m
+        await c.collect(emu, 20.0)
+        per_m[speed] = (e0 - emu.truth.energy_j) / (emu.truth.distance_m - d0)
+    assert per_m[0.5] == pytest.approx(BatteryConfig().energy_per_metre(0.5), rel=0.02)
+    assert 1.8 <= per_m[0.5] / per_m[1.0] <= 2.2
+
+
+async def test_battery_telemetry_and_planner_units():
+    cfg = BatteryConfig.for_planner_units(100.0, coverage_speed=0.5)
+    assert cfg.capacity_j == pytest.approx(100 * cfg.energy_per_metre(0.5))
+    emu, c = await make(battery=BatteryConfig())
+    await fly(c, emu, [(0, 9)])
+    msgs = await c.collect(emu, 10.0)
+    bs = [m for m in msgs if m.get_type() == "BATTERY_STATUS"][-1]
+    ss = [m for m in msgs if m.get_type() == "SYS_STATUS"][-1]
+    assert 13000 < bs.voltages[0] < 17000 and bs.current_battery > 0 and bs.current_consumed > 0
+    assert bs.energy_consumed == pytest.approx(emu.battery.consumed_j / 100, abs=2)
+    assert 95 <= bs.battery_remaining <= 100 and ss.battery_remaining == bs.battery_remaining
+    assert ss.voltage_battery == pytest.approx(bs.voltages[0], abs=60)
+
+
+async def test_recharges_at_dock_when_disarmed():
+    emu, c = await make(battery=BatteryConfig(initial_soc=0.5, charge_w=360.0))
+    e0 = emu.truth.energy_j
+    await c.collect(emu, 10.0)
+    assert emu.truth.energy_j == pytest.approx(e0 + 3600.0, rel=0.01) and emu.truth.charging
+
+
+async def test_running_flat_stops_the_vehicle():
+    emu, c = await make(battery=BatteryConfig(capacity_wh=0.05))  # 180 J: about 8 s
+    await fly(c, emu, [(0, 9)])
+    msgs = await c.collect(emu, 20.0)
+    t = emu.truth
+    assert t.ran_flat and not t.armed and t.speed == pytest.approx(0.0, abs=0.05) and t.east < 9
+    crit = [m for m in msgs if m.get_type() == "STATUSTEXT" and m.severity == mav.MAV_SEVERITY_CRITICAL]
+    assert crit
