@@ -285,7 +285,7 @@ class Emulator:
             self.ekf_ready = True
             self.statustext(mav.MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS")
         self._physics()
-        self.mission.tick(self.sim_time)
+        self.mission.tick(self.protocol_time())
         self._send_streams()
 
     def _deliver_delayed(self) -> None:
@@ -367,6 +367,15 @@ class Emulator:
             self._tlog.maybe_flush()
 
     # ================================================================== state
+    def protocol_time(self) -> float:
+        """Clock for mission-protocol re-requests and timeouts.
+
+        Lock-step: simulated time (exact, repeatable). Real time: wall seconds, because the
+        client on the other end keeps wall-clock timers; at 100x an 8 s simulated timeout
+        would be 80 ms of wall time, which no real ground station meets.
+        """
+        return self.sim_time if self.cfg.lockstep else time.monotonic()
+
     @property
     def mode_name(self) -> str:
         return MODE_NAMES.get(self.custom_mode, str(self.custom_mode))
@@ -401,7 +410,7 @@ class Emulator:
     def _handle(self, ls: _LinkState, msg) -> None:
         if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == 1:
             return  # our own echo
-        if self.mission.handle(ls.link, msg, self.sim_time):
+        if self.mission.handle(ls.link, msg, self.protocol_time()):
             return
         handler = _HANDLERS.get(msg.get_type())
         if handler is not None:

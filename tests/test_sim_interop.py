@@ -170,7 +170,7 @@ async def test_mavproxy_connects_and_lists_the_mission(tmp_path):
         proc = await asyncio.create_subprocess_exec(
             "mavproxy.py", "--master", emu.endpoints[0], "--non-interactive", "--cmd", "wp list",
             "--state-basedir", str(tmp_path), "--logfile", str(tmp_path / "mav.tlog"), cwd=tmp_path,
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            stdin=subprocess.DEVNULL, stdout=open(tmp_path / "mavproxy.out", "wb"), stderr=subprocess.STDOUT)
         try:
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline and not (way.exists() and len(way.read_text().splitlines()) == 4):
@@ -178,6 +178,7 @@ async def test_mavproxy_connects_and_lists_the_mission(tmp_path):
         finally:
             proc.terminate()
             await proc.wait()
+        assert "Requesting 3 waypoints" in (tmp_path / "mavproxy.out").read_text()
         lines = way.read_text().splitlines()
         assert lines[0] == "QGC WPL 110" and len(lines) == 4
         last = lines[3].split("\t")
