@@ -203,25 +203,28 @@ def ray_cells(
 ) -> tuple[list[Cell], Cell | None]:
     """Turn one range reading into cells: those seen free, and the cell hit (if any).
 
-    Obstacles fill whole cells, so an echo comes from a cell boundary: the hit is the cell
-    entered at the boundary crossing nearest the measured distance, if one lies within
-    ``tolerance`` (grid units; it absorbs range quantisation and pose error), else the cell at
-    ``distance + tolerance``. Snapping to the boundary keeps a ray that clips an obstacle's
-    corner from blaming the free cell beside it. Cells crossed before the hit are free. A
-    reading at max range saw nothing, so every cell it crossed is free.
+    Obstacles fill whole cells, so an echo comes from the boundary where the ray enters an
+    obstacle cell, and every cell the ray entered clearly before the echo is free.
+    ``tolerance`` (grid units) absorbs range quantisation and pose error:
+
+    * free: cells entered more than ``tolerance`` before the echo;
+    * hit: the cell entered at the one boundary crossing within ``tolerance`` of the echo
+      (the cell at ``distance + tolerance`` if none is that close). Where two crossings are
+      that close (the ray passes near a corner) the reading cannot say which cell echoed, so
+      it claims no obstacle: the cells stay unknown and other rays settle them.
+
+    A reading at max range saw nothing, so every cell it crossed is free.
     """
     if distance >= max_range - 1e-9:
         pieces = segment_pieces(origin, _along(origin, bearing_deg, max_range))
         return _distinct(cell for t0, t1, cell in pieces if (t1 - t0) * max_range > 1e-6), None
     reach = distance + tolerance
     pieces = segment_pieces(origin, _along(origin, bearing_deg, reach))
-    best = min(range(1, len(pieces)), key=lambda i: abs(pieces[i][0] * reach - distance), default=None)
-    if best is not None and abs(pieces[best][0] * reach - distance) <= tolerance:
-        hit_index = best
-    else:
-        hit_index = len(pieces) - 1
-    free = _distinct(cell for t0, t1, cell in pieces[:hit_index] if (t1 - t0) * reach > 1e-6)
-    hit = pieces[hit_index][2]
+    free = _distinct(cell for t0, _t1, cell in pieces if t0 * reach < distance - tolerance)
+    near = [i for i in range(1, len(pieces)) if abs(pieces[i][0] * reach - distance) <= tolerance]
+    if len(near) > 1:
+        return free, None
+    hit = pieces[near[0] if near else -1][2]
     return [c for c in free if c != hit], hit
 
 

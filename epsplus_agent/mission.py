@@ -28,11 +28,11 @@ TRANSIT = ("advance", "retreat")
 
 @dataclass(frozen=True)
 class Waypoint:
-    """One mission waypoint: a cell, the segment kind that leads to it, and its step index."""
+    """One mission waypoint: a cell and the segment kind that leads to it."""
 
     cell: Cell
     segment: str
-    step: int  # index of the planner step this waypoint completes (-1 for tail points)
+    tail: bool = False  # part of the fail-safe way home, not of the planned leg
 
 
 @dataclass(frozen=True)
@@ -81,13 +81,13 @@ class Mission:
     @property
     def tail_start(self) -> int:
         """First seq of the fail-safe tail (len(items) if the leg itself ends at the dock)."""
-        tail = [seq for seq, wp in self.waypoints.items() if wp.step < 0]
+        tail = [seq for seq, wp in self.waypoints.items() if wp.tail]
         return min(tail) if tail else len(self.items)
 
 
 def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Cell]) -> Mission:
     """Mission for a leg followed by the fail-safe way home (``tail``, ending at the dock)."""
-    points = merge_collinear(list(leg)) + merge_collinear([Waypoint(c, "retreat", -1) for c in tail])
+    points = merge_collinear(list(leg)) + merge_collinear([Waypoint(c, "retreat", True) for c in tail])
     items = [_home_item(spec)]
     waypoints: dict[int, Waypoint] = {}
     speed = None

@@ -23,14 +23,15 @@ class Observation:
 
 def readings_to_cells(
     readings: Iterable[RangeReading],
-    pose_at: Callable[[float], Pose | None],
+    place: Callable[[RangeReading], tuple[Pose, float] | None],
     frame: GridFrame,
     shape: tuple[int, int],
     tolerance_m: float = 0.05,
 ) -> Observation:
     """Cells seen free and cells seen blocked by a batch of readings.
 
-    Each reading is placed at the pose the vehicle had when it was taken. ``tolerance_m``
+    ``place`` gives the pose the vehicle had when a reading was taken and the beam's compass
+    bearing (for a body-frame sonar, with the heading of that instant). ``tolerance_m``
     absorbs centimetre quantisation and pose error: free space is claimed only up to the echo
     minus the tolerance, and the obstacle is looked up just beyond the echo. Cells off the
     grid are left out: the grid is the whole world the planner knows.
@@ -40,11 +41,12 @@ def readings_to_cells(
     hits: set[Cell] = set()
     tol = tolerance_m / frame.cell_m
     for reading in readings:
-        pose = pose_at(reading.t)
-        if pose is None:
+        placed = place(reading)
+        if placed is None:
             continue
+        pose, bearing = placed
         origin = frame.local_to_grid(pose.north, pose.east)
-        cells, hit = ray_cells(origin, reading.bearing_deg, reading.distance_m / frame.cell_m,
+        cells, hit = ray_cells(origin, bearing, reading.distance_m / frame.cell_m,
                                reading.max_m / frame.cell_m, tol)
         free.update(c for c in cells if 0 <= c[0] < rows and 0 <= c[1] < cols)
         if hit is not None and 0 <= hit[0] < rows and 0 <= hit[1] < cols:

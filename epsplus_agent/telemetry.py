@@ -33,9 +33,10 @@ class Pose:
 @dataclass(frozen=True)
 class RangeReading:
     t: float
-    bearing_deg: float  # compass bearing of the beam
+    bearing_deg: float  # compass bearing of the beam (relative to the heading if ``relative``)
     distance_m: float   # echo distance, or max_m when nothing was seen
     max_m: float
+    relative: bool = False  # body-frame beam: add the vehicle's yaw at time ``t``
 
 
 @dataclass(frozen=True)
@@ -58,11 +59,13 @@ class Telemetry:
     geo: GeoFrame | None = None             # the dock's lat/lon, for GLOBAL_POSITION_INT
     dock_ned: tuple[float, float] | None = None  # LOCAL_POSITION_NED of the dock
     max_age_s: float = 2.0
+    max_turn_rate_dps: float = 3.0  # body-frame sweeps taken while turning faster are not used
     yaw_deg: float | None = None
     battery: BatteryReading | None = None
     altitude_m: float | None = None         # downward rangefinder: height above the bottom
     dropped: Counter = field(default_factory=Counter)
     _poses: deque = field(default_factory=lambda: deque(maxlen=64))
+    _yaws: deque = field(default_factory=lambda: deque(maxlen=64))
     _local_seen: bool = False
 
     # -- ingest ---------------------------------------------------------------------------
@@ -78,6 +81,10 @@ class Telemetry:
         if not _finite(msg.yaw):
             return self._drop("attitude: non-finite yaw")
         self.yaw_deg = math.degrees(msg.yaw) % 360.0
+        t = msg.time_boot_ms / 1000.0
+        rate = math.degrees(msg.yawspeed) if _finite(msg.yawspeed) else 0.0
+        if not self._yaws or t > self._yaws[-1][0]:
+            self._yaws.append((t, self.yaw_deg, rate))
 
     def _on_local_position_ned(self, msg) -> None:
         if not _finite(msg.x, msg.y, msg.z):
@@ -133,22 +140,20 @@ class Telemetry:
             self.altitude_m = msg.current_distance / 100.0
             return None
         offset = _HORIZONTAL.get(msg.orientation)
-        if offset is None or self.yaw_deg is None:
+        if offset is None:
             return None
         lo, hi, d = msg.min_distance, msg.max_distance, msg.current_distance
-        if not (0 <= lo <= d <= hi) or hi == 0:
+        if not 0 <= lo <= d or hi == 0:
             return self._drop("distance_sensor: distance outside its own limits")
         dist = hi / 100.0 if d >= hi else d / 100.0
-        return [RangeReading(msg.time_boot_ms / 1000.0, (self.yaw_deg + offset) % 360.0, dist, hi / 100.0)]
+        return [RangeReading(msg.time_boot_ms / 1000.0, offset, dist, hi / 100.0, relative=True)]
 
     def _on_obstacle_distance(self, msg) -> list[RangeReading] | None:
-        if self.yaw_deg is None:
-            return None
         increment = msg.increment_f or float(msg.increment)
         if not _finite(increment, msg.angle_offset) or increment <= 0 or msg.max_distance == 0:
             return self._drop("obstacle_distance: bad geometry")
         frame = getattr(msg, "frame", mavlink.MAV_FRAME_BODY_FRD)
-        heading = 0.0 if frame == mavlink.MAV_FRAME_LOCAL_NED else self.yaw_deg
+        relative = frame != mavlink.MAV_FRAME_LOCAL_NED
         lo, hi, t = msg.min_distance, msg.max_distance, msg.time_usec / 1e6
         if t > 1e8:  # a UNIX-epoch stamp: we cannot match it to boot time, use the latest pose
             t = self._now()
@@ -157,7 +162,7 @@ class Telemetry:
             if d == 65535 or d < lo:
                 continue  # unknown sector, or echo closer than the sensor can measure
             dist = hi / 100.0 if d > hi else d / 100.0
-            out.append(RangeReading(t, (heading + msg.angle_offset + i * increment) % 360.0, dist, hi / 100.0))
+            out.append(RangeReading(t, (msg.angle_offset + i * increment) % 360.0, dist, hi / 100.0, relative))
         return out
 
     # -- poses ----------------------------------------------------------------------------
@@ -173,6 +178,46 @@ class Telemetry:
     @property
     def pose(self) -> Pose | None:
         return self._poses[-1] if self._poses else None
+
+    def yaw_at(self, t: float) -> float | None:
+        """Heading at vehicle time ``t``, interpolated the short way round.
+
+        None if unknown, or if the vehicle was turning faster than ``max_turn_rate_dps``: at
+        5 Hz attitude a fast turn cannot be interpolated to better than several degrees, and
+        a beam 5 m long that is 10° off lands a whole cell to the side.
+        """
+        ys = self._yaws
+        times = [y[0] for y in ys]
+        i = bisect.bisect_left(times, t)
+        if i == len(ys) or not ys:
+            return None
+        if times[i] == t:
+            lo = hi = ys[i]
+        elif i == 0:
+            return None
+        else:
+            lo, hi = ys[i - 1], ys[i]
+        if max(abs(lo[2]), abs(hi[2])) > self.max_turn_rate_dps:
+            self.dropped["sweep taken while turning"] += 1
+            return None
+        w = 0.0 if hi[0] == lo[0] else (t - lo[0]) / (hi[0] - lo[0])
+        return (lo[1] + w * ((hi[1] - lo[1] + 180.0) % 360.0 - 180.0)) % 360.0
+
+    def placeable(self, reading: RangeReading) -> bool:
+        """Has the pose (and heading) of the reading's instant arrived, so it can be interpolated?"""
+        if not self._poses or self._poses[-1].t < reading.t:
+            return False
+        return not reading.relative or bool(self._yaws and self._yaws[-1][0] >= reading.t)
+
+    def place(self, reading: RangeReading) -> tuple[Pose, float] | None:
+        """Where a reading was taken and its compass bearing, or None if that is not known."""
+        pose = self.pose_at(reading.t)
+        if pose is None:
+            return None
+        if not reading.relative:
+            return pose, reading.bearing_deg
+        yaw = self.yaw_at(reading.t)
+        return None if yaw is None else (pose, (yaw + reading.bearing_deg) % 360.0)
 
     def pose_at(self, t: float) -> Pose | None:
         """Pose interpolated at vehicle time ``t`` (None if too far from any sample)."""

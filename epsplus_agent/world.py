@@ -12,6 +12,7 @@ Errors are :class:`MapError` with one line that names the file and the problem.
 """
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -137,12 +138,16 @@ def check_dock(blocked: np.ndarray, dock: Cell, name: str = "map") -> Cell:
     return (int(r), int(c))
 
 
+class CellArgError(UserError, argparse.ArgumentTypeError):
+    """A bad ROW,COL: a one-line UserError, and an argparse type error when used as ``type=``."""
+
+
 def parse_cell(text: str) -> Cell:
     """Parse ``ROW,COL`` from the command line."""
     try:
         r, c = (int(v) for v in text.split(","))
     except ValueError:
-        raise UserError(f"expected ROW,COL (two integers), got {text!r}") from None
+        raise CellArgError(f"expected ROW,COL (two integers), got {text!r}") from None
     return r, c
 
 

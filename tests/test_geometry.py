@@ -111,5 +111,5 @@ def test_quantised_echo_still_blames_the_right_cell(bearing, seed, error):
         return
     free, hit = ray_cells(origin, bearing, max(d + error, 0.0), 5.0, tolerance=0.02)
     assert all(not g[c] for c in free if 0 <= c[0] < 14 and 0 <= c[1] < 14)
-    if 0 <= hit[0] < 14 and 0 <= hit[1] < 14:
+    if hit is not None and 0 <= hit[0] < 14 and 0 <= hit[1] < 14:
         assert g[hit]

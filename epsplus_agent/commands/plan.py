@@ -13,21 +13,13 @@ from ..plot import plot_trajectory
 from ..world import load_map, parse_cell
 
 
-def _cell_arg(text: str):
-    """argparse only turns ArgumentTypeError into a one-line usage error (exit 2)."""
-    try:
-        return parse_cell(text)
-    except UserError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 def register(sub) -> None:
     p = sub.add_parser("plan", help="plan a coverage offline on a map with a simulated sonar",
                        description="Run the ε*+ planner against a ground-truth map with a simulated 360° "
                                    "sonar; write trajectory.json, summary.json and trajectory.png to DIR.")
     p.add_argument("--map", required=True, help="MovingAI .map or plain text grid ('.' free, '#' obstacle, 'D' dock)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    p.add_argument("--dock", type=_cell_arg, metavar="ROW,COL", help="dock cell (default: 'D' mark, else SW corner)")
+    p.add_argument("--dock", type=parse_cell, metavar="ROW,COL", help="dock cell (default: 'D' mark, else SW corner)")
     p.add_argument("--energy", type=float, default=320.0, metavar="E0", help="battery capacity (default 320)")
     p.add_argument("--cov-cost", type=float, default=1.0, metavar="C", help="energy per metre covering (default 1.0)")
     p.add_argument("--travel-cost", type=float, default=0.5, metavar="T",

@@ -1,0 +1,459 @@
+"""The mission agent: runs ε*+ online and flies it as a sequence of short, safe missions.
+
+How a coverage run goes::
+
+    connect -> wait for heartbeat, position and first sonar sweep at the dock
+    loop:
+      plan a leg ahead on a copy of the planner, as far as the known map allows
+      upload leg + fail-safe tail (the way home), AUTO, arm
+      as the vehicle passes each planned cell, commit that step, re-plan, and
+      re-upload when the plan changed or grew (new obstacles, new free cells, energy)
+      at the dock after a retreat: hold until the battery is full, recharge, advance
+    finished: disarm on the dock
+
+The planner only ever sees validated readings, and it plans with the more pessimistic of
+its own energy model and the battery (see :mod:`battery`). The vehicle always holds a
+mission that ends on the dock, so if this process dies the vehicle goes home by itself.
+"""
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from .battery import EnergyEstimator
+from .events import EventLog
+from .geometry import Cell, GeoFrame, GridFrame
+from .link.connection import MavConnection
+from .link.mission_protocol import MissionClient
+from .mission import Mission, MissionSpec, Waypoint, build_mission
+from .planner.epsplus import EpsilonStarPlus, Step
+from .sonar import Observation, VirtualSonar, readings_to_cells
+from .telemetry import Pose, RangeReading, Telemetry
+
+AUTO = 3  # ArduSub custom mode numbers (pymavlink mode_mapping_sub)
+
+# What the agent asks the vehicle for (Hz). LOCAL_POSITION_NED must be asked for on ArduSub;
+# the others are turned down from ArduSub's defaults so a sped-up simulation stays cheap.
+STREAMS_HZ = {
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 2.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 5.0,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 1.0,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 2.0,
+    mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: 2.5,
+    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 1.0,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 2.0,
+}
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    """Knobs of the agent loop (the planner and vehicle settings live elsewhere)."""
+
+    depth_m: float = 2.0
+    coverage_speed: float = 0.5
+    transit_speed: float = 1.0
+    max_leg_steps: int = 40          # how far ahead one mission plans
+    extend_after_steps: int = 2      # re-upload when the plan grew by this many steps
+    reach_m: float = 0.45            # a planned cell counts as visited within this distance
+    full_pct: float = 99.0           # recharge until the battery reads this much
+    sonar_tolerance_m: float = 0.05
+    ready_timeout_s: float = 120.0   # wait this long for a position estimate
+    charge_timeout_s: float = 7200.0  # vehicle seconds to wait at the dock for a full battery
+    stall_timeout_s: float = 120.0   # vehicle seconds without progress before we call it stuck
+
+
+@dataclass
+class RunStats:
+    uploads: int = 0
+    replans: int = 0
+    retreats: int = 0
+    advances: int = 0
+    steps: int = 0
+    tail_entries: int = 0
+    wall_s: float = 0.0
+    coverage_m: float = 0.0
+    travel_m: float = 0.0
+    energy_model_used: float = 0.0     # model units, from the steps flown
+    energy_measured_used: float = 0.0  # model units, from the battery's drops
+    min_battery_pct: float | None = None
+    track: list[tuple[float, float, float, str]] = field(default_factory=list)  # t, north, east, segment
+
+
+class AgentError(RuntimeError):
+    """The run could not go on (the vehicle refused, stalled or the link is gone)."""
+
+
+class Agent:
+    def __init__(
+        self,
+        link: MavConnection,
+        planner: EpsilonStarPlus,
+        frame: GridFrame,
+        options: AgentOptions,
+        events: EventLog,
+        energy: EnergyEstimator,
+        virtual_sonar: VirtualSonar | None = None,
+        on_progress: Callable[["Agent"], None] | None = None,
+        on_upload: Callable[[Mission], None] | None = None,
+    ) -> None:
+        self.link = link
+        self.missions = MissionClient(link)
+        self.planner = planner
+        self.frame = frame
+        self.opts = options
+        self.events = events
+        self.energy = energy
+        self.virtual_sonar = virtual_sonar
+        self.on_progress = on_progress
+        self.on_upload = on_upload
+        self.flown: list[Step] = [Step(planner.position, "coverage", planner.energy_left, False)]
+        self.telemetry = Telemetry()
+        self.stats = RunStats()
+        self.mission: Mission | None = None
+        self._leg: list[Step] = []           # planned steps not yet visited
+        self._states: list[EpsilonStarPlus] = []  # planner copies after each of those steps
+        self._pending = Observation(frozenset(), frozenset())  # seen since the leg was planned
+        self._pose_event = asyncio.Event()
+        self._new_obstacle = False
+        self._segment = "coverage"
+        self._last_pose: Pose | None = None
+        self._last_pct: float | None = None
+        self._odo_at_commit = 0.0
+        self._swept = False
+        self._unplaced: list[RangeReading] = []
+        self._swept_at: tuple[float, float, float] | None = None
+
+    # -- setup ------------------------------------------------------------------------------
+    async def run(self) -> RunStats:
+        start = time.monotonic()
+        reader = asyncio.create_task(self._read_loop())
+        try:
+            await self._prepare()
+            await self._cover()
+            await self._finish()
+        finally:
+            reader.cancel()
+            self.stats.wall_s = time.monotonic() - start
+        return self.stats
+
+    async def _prepare(self) -> None:
+        for msg_id, hz in STREAMS_HZ.items():
+            await self.link.set_message_interval(msg_id, hz)
+        await self._wait_for(lambda: self.telemetry.pose is not None and self.telemetry.geo is not None,
+                             self.opts.ready_timeout_s, "no position estimate from the vehicle")
+        await self._wait_for(lambda: self.telemetry.battery is not None, 30.0, "no battery reading")
+        await self._sense_now()
+        self.events.emit("ready", pose=_pose_list(self.telemetry.pose), battery=self._battery_pct())
+
+    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not cond():
+            if time.monotonic() > deadline:
+                raise AgentError(f"{what} after {timeout_s:.0f} s")
+            self._pose_event.clear()
+            try:
+                await asyncio.wait_for(self._pose_event.wait(), timeout=0.5)
+            except asyncio.TimeoutError:
+                pass
+
+    async def _sense_now(self) -> None:
+        """Wait for a full sonar sweep at the current pose (the first decision needs one)."""
+        self._swept = False
+        await self._wait_for(lambda: self._swept, 30.0, "no sonar reading from the vehicle")
+
+    # -- reading ----------------------------------------------------------------------------
+    async def _read_loop(self) -> None:
+        queue = self.link.subscribe(None)
+        while True:
+            msg = await queue.get()
+            self._on_message(msg)
+
+    def _on_message(self, msg) -> None:
+        readings = self.telemetry.ingest(msg)
+        kind = msg.get_type()
+        if kind == "BATTERY_STATUS" or kind == "SYS_STATUS":
+            self._on_battery()
+        if kind in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
+            self._on_pose()
+            if self.virtual_sonar is not None and self.telemetry.pose is not None:
+                readings = self.virtual_sonar.sweep(self.telemetry.pose)
+        if readings and (self.virtual_sonar is None or kind != "OBSTACLE_DISTANCE"):
+            self._unplaced.extend(readings)
+        if self._unplaced:
+            self._place_readings()
+
+    def _place_readings(self) -> None:
+        """Use the readings taken up to the latest pose: each is placed where the vehicle was.
+
+        A sweep often arrives before the pose of the same instant; placing it at the older pose
+        would put every echo up to a sample's worth of travel off, and echoes off by a few
+        centimetres mark free cells as obstacles.
+        """
+        ready = [r for r in self._unplaced if self.telemetry.placeable(r)]
+        if not ready:
+            return
+        self._unplaced = [r for r in self._unplaced if not self.telemetry.placeable(r)][-500:]
+        placed = self.telemetry.place(ready[-1])
+        if placed is not None and self._swept_at is not None:
+            pose, bearing = placed
+            (n, e, b) = self._swept_at
+            if math.hypot(pose.north - n, pose.east - e) < 0.15 and abs((bearing - b + 180) % 360 - 180) < 5:
+                return  # the vehicle has not moved since the last sweep: nothing new to see
+        if placed is not None:
+            self._swept_at = (placed[0].north, placed[0].east, placed[1])
+        self._on_readings(ready)
+
+    def _on_readings(self, readings: list[RangeReading]) -> None:
+        obs = readings_to_cells(readings, self.telemetry.place, self.frame, self.planner_shape,
+                                self.opts.sonar_tolerance_m)
+        if not obs.free and not obs.obstacles:
+            return
+        if self.planner.observe(obs.free, obs.obstacles):
+            self._new_obstacle = True
+        self._pending = Observation(self._pending.free | obs.free, self._pending.obstacles | obs.obstacles)
+        self._swept = True
+
+    def _on_pose(self) -> None:
+        pose = self.telemetry.pose
+        if pose is None:
+            return
+        if self._last_pose is not None:
+            d = math.hypot(pose.north - self._last_pose.north, pose.east - self._last_pose.east)
+            if self._segment == "coverage":
+                self.stats.coverage_m += d
+            else:
+                self.stats.travel_m += d
+        self._last_pose = pose
+        self.stats.track.append((pose.t, pose.north, pose.east, self._segment))
+        self._pose_event.set()
+
+    def _on_battery(self) -> None:
+        reading = self.telemetry.battery
+        if reading is None:
+            return
+        pct = reading.remaining_pct
+        if pct is not None:
+            last = self.stats.min_battery_pct
+            self.stats.min_battery_pct = pct if last is None else min(last, pct)
+            if self._last_pct is not None and pct < self._last_pct:
+                self.stats.energy_measured_used += self.energy.units(self._last_pct) - self.energy.units(pct)
+            self._last_pct = pct
+        flag = self.energy.observe(reading, self.stats.coverage_m, self.stats.travel_m)
+        if flag:
+            self.events.emit("sensor_fault", sensor="battery", detail=flag)
+
+    @property
+    def planner_shape(self) -> tuple[int, int]:
+        return self.planner.config.shape
+
+    def _battery_pct(self) -> float | None:
+        b = self.telemetry.battery
+        return None if b is None else b.remaining_pct
+
+    # -- the coverage loop ------------------------------------------------------------------
+    async def _cover(self) -> None:
+        while not self.planner.done:
+            if self.planner.needs_recharge:
+                await self._recharge()
+                continue
+            await self._replan()
+            if not self._leg:
+                if self.planner.done:
+                    break
+                raise AgentError("the planner produced no step to fly")
+            await self._fly_leg()
+
+    async def _fly_leg(self) -> None:
+        """Follow the uploaded mission, committing steps and re-planning until the leg ends."""
+        last_progress = self._vehicle_time()
+        while self._leg:
+            self._pose_event.clear()
+            try:
+                await asyncio.wait_for(self._pose_event.wait(), timeout=2.0)
+            except asyncio.TimeoutError:
+                self._check_link()
+                continue
+            moved = self._commit_reached()
+            if moved:
+                last_progress = self._vehicle_time()
+                if self.on_progress:
+                    self.on_progress(self)
+            if moved or self._new_obstacle:
+                await self._replan()
+            elif self._vehicle_time() - last_progress > self.opts.stall_timeout_s:
+                raise AgentError(f"the vehicle made no progress for {self.opts.stall_timeout_s:.0f} s")
+
+    def _commit_reached(self) -> bool:
+        """Commit every planned step up to the furthest one the vehicle is now at; True if any.
+
+        Looking ahead (not just at the next step) matters: while a mission is being uploaded
+        the vehicle keeps flying, and it may pass a planned cell between two pose samples.
+        """
+        pose = self.telemetry.pose
+        travelled = self.stats.coverage_m + self.stats.travel_m - self._odo_at_commit
+        budget = travelled + self.opts.reach_m + 0.5 * self.frame.cell_m
+        reached, along, prev = -1, 0.0, self.planner.position
+        for i, step in enumerate(self._leg):
+            along += math.dist(prev, step.cell) * self.frame.cell_m
+            prev = step.cell
+            if along > budget:  # the vehicle cannot have flown this far yet
+                break
+            if self._near(pose, step.cell):
+                reached = i
+        if reached < 0:
+            return False
+        for _ in range(reached + 1):
+            self._adopt()
+        self._odo_at_commit = self.stats.coverage_m + self.stats.travel_m
+        return True
+
+    def _adopt(self) -> None:
+        """Make the next planned step the committed state, with everything seen since."""
+        step = self._leg.pop(0)
+        self.planner = self._states.pop(0)
+        self._account(step)
+        self._segment = step.segment
+        self.planner.observe(self._pending.free, self._pending.obstacles)
+        self.planner.set_energy_left(self.energy.energy_left(self.planner.energy_left))
+
+    def _account(self, step: Step) -> None:
+        prev = self.flown[-1].cell
+        metres = math.dist(prev, step.cell) * self.frame.cell_m
+        self.stats.energy_model_used += self.planner.config.energy.cost(metres, step.segment)
+        self.stats.steps += 1
+        self.flown.append(step)
+
+    def _near(self, pose: Pose | None, cell: Cell, within: float | None = None) -> bool:
+        if pose is None:
+            return False
+        north, east = self.frame.cell_to_local(cell)
+        return math.hypot(pose.north - north, pose.east - east) <= (within or self.opts.reach_m)
+
+    async def _replan(self) -> None:
+        """Plan ahead from the committed state; upload if the plan changed or grew enough."""
+        self._new_obstacle = False
+        old = self._leg
+        leg, states = self._look_ahead()
+        while leg and leg[0].cell == self.planner.position:  # a zero-length step: done already
+            self._leg, self._states = leg, states
+            self._adopt()
+            leg, states = self._leg, self._states
+            old = old[1:] if old and old[0].cell == self.planner.position else old
+        same_prefix = [s.cell for s in leg[: len(old)]] == [s.cell for s in old]
+        grew = len(leg) - len(old) >= self.opts.extend_after_steps
+        ends_home = bool(leg) and leg[-1].cell == self.frame.dock and not (old and old[-1].cell == self.frame.dock)
+        if old and same_prefix and not grew and not ends_home:
+            return
+        if not leg:
+            self._leg, self._states = [], []
+            return
+        self._log_decisions(old, leg)
+        divert = (not old or not same_prefix) and not self._near(self.telemetry.pose, self.planner.position, 0.1)
+        self._leg, self._states = leg, states
+        self._pending = Observation(frozenset(), frozenset())
+        await self._upload(leg, states[-1], divert)
+
+    def _look_ahead(self) -> tuple[list[Step], list[EpsilonStarPlus]]:
+        """Steps the planner would take from here while every target is known free."""
+        sim = self.planner.copy()
+        steps: list[Step] = []
+        states: list[EpsilonStarPlus] = []
+        while len(steps) < self.opts.max_leg_steps and not sim.needs_recharge and not sim.done:
+            probe = sim.copy()
+            step = probe.next_step()
+            if step is None:
+                if not steps:  # nothing left to do from the committed state: it is finished
+                    self.planner = probe
+                break
+            if not self.planner.known_free(step.cell) and step.cell != self.frame.dock:
+                break
+            steps.append(step)
+            states.append(probe)
+            sim = probe
+            if step.segment == "retreat" and step.cell == self.frame.dock:
+                break
+        return steps, states
+
+    def _log_decisions(self, old: list[Step], leg: list[Step]) -> None:
+        self.stats.replans += 1
+        kinds = {s.segment for s in leg}
+        first_retreat = next((s for s in leg if s.segment == "retreat"), None)
+        if first_retreat and not any(s.segment == "retreat" for s in old):
+            self.stats.retreats += 1
+            self.events.emit("retreat", at=list(self.planner.position), energy_left=self.planner.energy_left,
+                             battery_pct=self._battery_pct(),
+                             why="energy left would not cover the next waypoint and the way home")
+        self.events.emit("plan", steps=[list(s.cell) for s in leg], segments=sorted(kinds),
+                         energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg")
+
+    async def _upload(self, leg: list[Step], end_state: EpsilonStarPlus, divert: bool) -> None:
+        spec = MissionSpec(self.frame, self._geo(), self.opts.depth_m, self.opts.coverage_speed,
+                           self.opts.transit_speed)
+        points = [Waypoint(s.cell, s.segment) for s in leg]
+        if divert:  # the plan turned: go back to the committed cell's centre before the new way
+            points.insert(0, Waypoint(self.planner.position, leg[0].segment))
+        last = leg[-1].cell
+        tail = [] if last == self.frame.dock else end_state.home_path(last)[1:]
+        mission = build_mission(spec, points, tail)
+        await self.missions.upload(mission.items)
+        self.stats.uploads += 1
+        self.mission = mission
+        if self.on_upload:
+            self.on_upload(mission)
+        first = min(mission.waypoints)
+        await self.missions.set_current(first)
+        self.events.emit("upload", items=len(mission.items), leg_steps=len(leg), tail=len(tail),
+                         first_seq=first)
+        await self._ensure_auto_armed()
+
+    def _geo(self) -> GeoFrame:
+        if self.telemetry.geo is None:
+            raise AgentError("no global position from the vehicle: cannot place waypoints")
+        return self.telemetry.geo
+
+    async def _ensure_auto_armed(self) -> None:
+        if self.link.mode != AUTO:
+            await self.link.set_mode(AUTO)
+        if not self.link.armed:
+            await self.link.arm()
+
+    def _check_link(self) -> None:
+        if not self.link.vehicle_alive:
+            self.events.emit("link_lost", since_s=round(self.link.seconds_since_heartbeat, 1))
+
+    def _vehicle_time(self) -> float:
+        pose = self.telemetry.pose
+        return pose.t if pose else 0.0
+
+    # -- recharge and finish ----------------------------------------------------------------
+    async def _recharge(self) -> None:
+        self.events.emit("docked", battery_pct=self._battery_pct(), trip=self.planner.trips)
+        start = self._vehicle_time()
+
+        def charged() -> bool:
+            if self._vehicle_time() - start > self.opts.charge_timeout_s:
+                raise AgentError("the battery did not charge at the dock")
+            b = self.telemetry.battery
+            return b is not None and b.remaining_pct is not None and b.remaining_pct >= self.opts.full_pct
+
+        await self._wait_for(charged, 1e9, "battery full")
+        self.planner.recharge()
+        self.planner.set_energy_left(self.energy.energy_left(self.planner.energy_left))
+        self.stats.advances += 1
+        self.events.emit("recharged", battery_pct=self._battery_pct(), trip=self.planner.trips,
+                         why="battery full; advancing to the nearest unexplored cell")
+
+    async def _finish(self) -> None:
+        await self.link.disarm()
+        self.events.emit("finished", steps=self.stats.steps, uploads=self.stats.uploads,
+                         trips=self.planner.trips, battery_pct=self._battery_pct())
+
+
+def _pose_list(pose: Pose | None) -> list[float] | None:
+    return None if pose is None else [round(pose.north, 2), round(pose.east, 2)]

@@ -1,0 +1,184 @@
+"""``epsplus-agent simulate``: the emulator in-process, the agent against it over loopback MAVLink."""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import math
+import sys
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from ..config import Config, load_config, parse_config
+from ..errors import UserError
+from ..planner.energy import EnergyModel
+from ..scenario import MapSection, SensorSection
+from ..session import Outputs, Progress, fly, summarise, write_outputs
+from ..world import GridMap, load_map, parse_cell
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "paper.toml"
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "simulate", help="fly a full coverage mission on the embedded ArduSub emulator",
+        description=(
+            "Start the vehicle emulator in this process and the agent against it over real MAVLink "
+            "on loopback TCP, fly the whole coverage (retreats, recharges, advances) and write "
+            "DIR/mission.tlog, events.jsonl, missions/, summary.json and trajectory.png. "
+            "With no --map and no --config it runs the paper scenario (configs/paper.toml)."),
+        epilog=(
+            "examples:\n"
+            "  epsplus-agent simulate --out out/demo\n"
+            "  epsplus-agent simulate --map ../shared/maps/room-32-32-4.map --energy 200 --out out/room\n"
+            "  epsplus-agent simulate --config configs/scenario2.toml --speedup 100 --out out/s2\n"
+            "  mavlogdump.py --types MISSION_ITEM_INT out/demo/mission.tlog   # inspect the log\n"),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", metavar="FILE", help="scenario/agent TOML (default: configs/paper.toml)")
+    p.add_argument("--map", help="ground-truth map (overrides the config's [map] file)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--dock", type=parse_cell, metavar="ROW,COL", help="dock cell")
+    p.add_argument("--energy", type=float, metavar="E0", help="battery capacity in planner units")
+    p.add_argument("--sensor-range", type=float, metavar="R", help="sonar range in metres")
+    p.add_argument("--speedup", type=float, default=200.0, metavar="N",
+                   help="simulated seconds per wall second (default 200)")
+    p.add_argument("--charge-w", type=float, default=100.0, metavar="W", help="dock charging power (default 100 W)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=main)
+
+
+def _scenario_config(args) -> Config:
+    path = Path(args.config) if args.config else DEFAULT_CONFIG
+    if args.config or (args.map is None and path.exists()):
+        cfg = load_config(path)
+    else:
+        cfg = parse_config({}, "defaults")
+    sc = cfg.scenario
+    if args.map:
+        sc = replace(sc, map=MapSection(args.map, sc.map.cell_m, None))
+    if args.dock:
+        sc = replace(sc, map=replace(sc.map, dock=args.dock))
+    if args.energy is not None:
+        _positive("--energy", args.energy)
+        sc = replace(sc, energy=EnergyModel(args.energy, sc.energy.coverage_per_m, sc.energy.travel_per_m,
+                                            sc.energy.reserve))
+    if args.sensor_range is not None:
+        _positive("--sensor-range", args.sensor_range)
+        sc = replace(sc, sensor=SensorSection(args.sensor_range, sc.sensor.beams))
+    if sc.map.file is None:
+        raise UserError("no map: give --map MAP or a --config whose [map] names a file")
+    return replace(cfg, scenario=sc)
+
+
+def _positive(name: str, value: float) -> None:
+    if not (value > 0 and math.isfinite(value)):
+        raise UserError(f"{name} must be a positive number, got {value}")
+
+
+def main(args: argparse.Namespace) -> int:
+    _positive("--speedup", args.speedup)
+    _positive("--charge-w", args.charge_w)
+    cfg = _scenario_config(args)
+    world = load_map(cfg.scenario.map.file, cfg.scenario.map.dock, cfg.scenario.map.cell_m)
+    out = Outputs.create(args.out)
+    summary = asyncio.run(simulate(cfg, world, out, args.speedup, args.charge_w, quiet=args.quiet))
+    print(f"covered {summary['covered_cells']}/{summary['reachable_free_cells']} reachable cells "
+          f"({100 * summary['coverage_ratio']:.1f} %) in {summary['trips']} trips, "
+          f"{summary['path_length_m']['total']:.0f} m, energy {summary['energy_used_model']:.0f} (model) / "
+          f"{summary['energy_used_measured']:.0f} (battery), collisions {summary['collisions']}, "
+          f"{summary['wall_s']:.1f} s wall; wrote {out.root}/")
+    return 0
+
+
+class EmulatorThread:
+    """The emulator on its own thread and event loop.
+
+    The agent plans on its event loop; if the emulator shared that loop, every planning burst
+    would freeze the vehicle's clock and then make it jump, and the vehicle's mission-protocol
+    timers (which run on simulated time, as SITL's do) would fire in bursts. On its own thread
+    the vehicle keeps time like a real one, and the two talk only over the loopback socket.
+    """
+
+    def __init__(self, cfg) -> None:
+        from sim import Emulator  # the emulator is only needed here
+
+        self.emu = Emulator(cfg)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._ready = threading.Event()
+        self._stop: asyncio.Event | None = None
+        self._error: BaseException | None = None
+        self.endpoints: list[str] = []
+        self._thread = threading.Thread(target=self._main, name="emulator", daemon=True)
+
+    def start(self, connections: list[str]) -> list[str]:
+        self._connections = connections
+        self._thread.start()
+        self._ready.wait(30)
+        if self._error is not None:
+            raise self._error
+        return self.endpoints
+
+    def _main(self) -> None:
+        asyncio.run(self._serve())
+
+    async def _serve(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        try:
+            self.endpoints = await self.emu.start(self._connections)
+        except BaseException as exc:  # reported to the starting thread
+            self._error = exc
+            self._ready.set()
+            return
+        self._ready.set()
+        await self._stop.wait()
+        await self.emu.stop()
+
+    def stop(self):
+        """Stop the emulator; returns its final ground truth."""
+        truth = self.emu.truth
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(10)
+        return truth
+
+
+def _wall_clock_protocol(speedup: float):
+    """Mission-protocol timers of 1 s / 8 s of *wall* time, whatever the speed-up.
+
+    The vehicle's clock runs fast, but the link and the agent at its other end run in real
+    time: a re-request after 1 simulated second would be 5 ms of wall time at 200x.
+    """
+    from sim.mission_server import MissionServerConfig
+
+    return MissionServerConfig(retry_s=1.0 * speedup, timeout_s=8.0 * speedup)
+
+
+async def simulate(cfg: Config, world: GridMap, out: Outputs, speedup: float, charge_w: float = 100.0,
+                   quiet: bool = True, emulator_options: dict | None = None) -> dict:
+    """Run the whole mission; returns the summary (also written to ``out``)."""
+    from sim import BatteryConfig, EmulatorConfig
+
+    energy = cfg.scenario.energy
+    battery = BatteryConfig.for_planner_units(energy.capacity, cfg.vehicle.coverage_speed,
+                                              energy.coverage_per_m, charge_w=charge_w)
+    emu = EmulatorThread(EmulatorConfig(world=world, speedup=speedup, depth_m=cfg.vehicle.depth_m,
+                                        sonar_range_m=cfg.scenario.sensor.range_m, battery=battery,
+                                        tlog=str(out.root / "vehicle.tlog"),
+                                        mission=_wall_clock_protocol(speedup), **(emulator_options or {})))
+    endpoints = emu.start(["tcp:127.0.0.1:0"])
+    progress = None if quiet else Progress(int(world.reachable_from_dock().sum()), sys.stderr)
+    t0 = time.monotonic()
+    try:
+        agent, stats = await fly(cfg, endpoints[0], out, world, progress=progress)
+    finally:
+        truth = emu.stop()
+    summary = summarise(agent, stats, world, {
+        "collisions": truth.collisions, "ran_flat": truth.ran_flat,
+        "final_cell": list(truth.cell), "final_battery_pct": round(truth.battery_pct, 2),
+        "armed_at_end": truth.armed, "sim_time_s": round(truth.sim_time, 1),
+        "speedup": speedup, "wall_s": round(time.monotonic() - t0, 3),
+    })
+    write_outputs(out, agent, summary, world.blocked)
+    return summary

@@ -1,0 +1,177 @@
+"""One agent run, wired up: link with tlog, planner, energy, event log, outputs.
+
+Shared by ``epsplus-agent run`` (a real vehicle or ArduSub SITL) and ``epsplus-agent
+simulate`` (the embedded emulator over loopback). Everything the run writes goes into one
+directory::
+
+    mission.tlog      every MAVLink message in and out (pymavlink's tlog format)
+    events.jsonl      the agent's decisions, one JSON object per line
+    missions/NNNN.plan, NNNN.waypoints   each uploaded mission (QGC .plan and QGC WPL 110)
+    summary.json      what was covered, trips, distances, energy, timings
+    trajectory.png    the paper-style figure
+"""
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .agent import Agent, AgentError, RunStats
+from .battery import EnergyEstimator
+from .config import Config
+from .errors import UserError
+from .events import EventLog
+from .geometry import GridFrame
+from .link.connection import MavConnection
+from .mission import Mission
+from .planner.epsplus import EpsilonStarPlus, PlannerConfig
+from .planner.grid import E, O
+from .plot import plot_trajectory
+from .sonar import VirtualSonar
+from .tlog import TlogWriter
+from .world import GridMap
+
+
+@dataclass(frozen=True)
+class Outputs:
+    root: Path
+
+    @classmethod
+    def create(cls, root: str | Path) -> "Outputs":
+        root = Path(root)
+        try:
+            (root / "missions").mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create output directory {root}: {exc}") from None
+        return cls(root)
+
+    tlog = property(lambda self: self.root / "mission.tlog")
+    events = property(lambda self: self.root / "events.jsonl")
+    summary = property(lambda self: self.root / "summary.json")
+    picture = property(lambda self: self.root / "trajectory.png")
+
+
+def make_planner(cfg: Config, shape: tuple[int, int], dock) -> EpsilonStarPlus:
+    sc = cfg.scenario
+    return EpsilonStarPlus(PlannerConfig(
+        shape=shape, dock=dock, cell_m=sc.map.cell_m, energy=sc.energy, strategy=sc.planner.strategy,
+        level0_radius=sc.planner.level0_radius, coarse_radius=sc.planner.coarse_radius,
+        turn_weight=sc.planner.turn_weight, restart=sc.planner.restart))
+
+
+class Progress:
+    """A terminal line per step of progress: coverage %, trip, battery."""
+
+    def __init__(self, total_cells: int, stream=sys.stderr, every_pct: float = 5.0) -> None:
+        self.total = max(total_cells, 1)
+        self.stream = stream
+        self.every = every_pct
+        self._next = 0.0
+
+    def __call__(self, agent: Agent) -> None:
+        covered = int((agent.planner.states == E).sum())
+        pct = 100.0 * covered / self.total
+        if pct + 1e-9 < self._next:
+            return
+        self._next = (pct // self.every + 1) * self.every
+        b = agent.telemetry.battery
+        battery = "?" if b is None or b.remaining_pct is None else f"{b.remaining_pct:.0f} %"
+        print(f"  coverage {pct:5.1f} %  trip {agent.planner.trips + 1:2d}  battery {battery:>5}"
+              f"  uploads {agent.stats.uploads}", file=self.stream, flush=True)
+
+
+async def fly(cfg: Config, conn_str: str, out: Outputs, world: GridMap, *, virtual_sonar: bool = False,
+              progress: Callable | None = None) -> tuple[Agent, RunStats]:
+    """Connect, cover, come home. ``world`` gives the grid's shape and dock (its obstacles are
+    used only by the virtual sonar)."""
+    events = EventLog(out.events)
+    tlog = TlogWriter(out.tlog)
+    link = None
+    try:
+        link = await MavConnection.open(
+            conn_str, source_system=cfg.link.source_system, target_system=cfg.link.target_system,
+            tlog=tlog, signing_key=cfg.link.signing_key_file, require_signing=cfg.link.require_signing,
+            heartbeat_timeout=cfg.link.heartbeat_timeout_s, manual_control=cfg.link.manual_control)
+        await link.wait_heartbeat(cfg.link.heartbeat_timeout_s)
+        events.emit("connected", connect=conn_str)
+        planner = make_planner(cfg, world.shape, world.dock)
+        sonar = VirtualSonar(world, cfg.scenario.sensor.range_m, cfg.scenario.sensor.beams) if virtual_sonar else None
+        agent = Agent(link, planner, GridFrame(world.dock, world.cell_m), cfg.agent, events,
+                      EnergyEstimator(cfg.scenario.energy, full_pct=cfg.agent.full_pct), sonar,
+                      on_progress=progress, on_upload=MissionArchive(out.root / "missions"))
+        try:
+            stats = await agent.run()
+        except AgentError as exc:
+            events.emit("aborted", why=str(exc))
+            raise UserError(str(exc)) from None
+        return agent, stats
+    finally:
+        if link is not None:
+            await link.close()
+        tlog.close()
+        events.close()
+
+
+class MissionArchive:
+    """Saves every uploaded mission as QGC .plan and QGC WPL 110 files, numbered in order."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.count = 0
+
+    def __call__(self, mission: Mission) -> None:
+        from .missionfile import save_plan, save_wpl
+
+        self.count += 1
+        stem = self.folder / f"{self.count:04d}"
+        save_plan(stem.with_suffix(".plan"), mission.items)
+        save_wpl(stem.with_suffix(".waypoints"), mission.items)
+
+
+def summarise(agent: Agent, stats: RunStats, world: GridMap, extra: dict | None = None) -> dict:
+    """The run's figures, in the same terms as ``epsplus-agent plan``'s summary."""
+    planner = agent.planner
+    explored = planner.states == E
+    reachable = world.reachable_from_dock()
+    fit = agent.energy.fit()
+    summary = {
+        "map": world.name,
+        "shape": list(world.shape),
+        "dock": list(world.dock),
+        "covered_cells": int(explored.sum()),
+        "reachable_free_cells": int(reachable.sum()),
+        "coverage_ratio": round(float((explored & reachable).sum() / max(int(reachable.sum()), 1)), 6),
+        "trips": planner.trips,
+        "path_length_m": {"coverage": round(stats.coverage_m, 3), "travel": round(stats.travel_m, 3),
+                          "total": round(stats.coverage_m + stats.travel_m, 3)},
+        "energy_used_model": round(stats.energy_model_used, 3),
+        "energy_used_measured": round(stats.energy_measured_used, 3),
+        "learned_cost_per_m": None if fit is None else {"coverage": round(fit.coverage_per_m, 4),
+                                                         "travel": round(fit.travel_per_m, 4),
+                                                         "samples": fit.samples},
+        "min_battery_pct": stats.min_battery_pct,
+        "uploads": stats.uploads,
+        "replans": stats.replans,
+        "retreats": stats.retreats,
+        "steps": stats.steps,
+        "tail_entries": stats.tail_entries,
+        "sensor_faults": list(agent.energy.flags),
+        "dropped_messages": dict(agent.telemetry.dropped),
+        "link": agent.link.stats.__dict__ if hasattr(agent.link.stats, "__dict__") else {},
+        "wall_s": round(stats.wall_s, 3),
+    }
+    summary.update(extra or {})
+    return summary
+
+
+def write_outputs(out: Outputs, agent: Agent, summary: dict, truth_obstacles: np.ndarray | None) -> None:
+    out.summary.write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    planner = agent.planner
+    obstacles = truth_obstacles if truth_obstacles is not None else planner.states == O
+    steps = [{"cell": list(s.cell), "segment": s.segment, "covers": s.covers} for s in agent.flown]
+    plot_trajectory(out.picture, planner.config.shape, obstacles, planner.config.dock, steps,
+                    f"{summary['map']}: {summary['trips']} trips, coverage {100 * summary['coverage_ratio']:.1f} %")
