@@ -118,7 +118,8 @@ class Telemetry:
 
     def sys_status(self) -> list:
         v, i, pct = self._battery_reading()
-        return [mav.MAVLink_sys_status_message(_SENSORS, _SENSORS, _SENSORS, 0, int(v * 1000),
+        fence = mav.MAV_SYS_STATUS_GEOFENCE  # present and healthy (no breach), not enabled: as ArduPilot
+        return [mav.MAVLink_sys_status_message(_SENSORS | fence, _SENSORS, _SENSORS | fence, 0, int(v * 1000),
                                                int(i * 100), int(round(pct)), 0, 0, 0, 0, 0, 0)]
 
     def battery_status(self) -> list:

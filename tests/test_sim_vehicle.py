@@ -266,3 +266,12 @@ async def test_running_flat_stops_the_vehicle():
     assert t.ran_flat and not t.armed and t.speed == pytest.approx(0.0, abs=0.05) and t.east < 9
     crit = [m for m in msgs if m.get_type() == "STATUSTEXT" and m.severity == mav.MAV_SEVERITY_CRITICAL]
     assert crit
+
+
+async def test_sync_step_runs_exact_simulated_time():
+    emu, c = await make()
+    emu.step()
+    emu.step(2.0)
+    assert emu.sim_time == pytest.approx(2.05)
+    beats = [m for m in c.poll() if m.get_type() == "HEARTBEAT"]
+    assert len(beats) == 3  # at simulated t = 0.05, 1.0 and 2.0
