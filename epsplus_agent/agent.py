@@ -27,7 +27,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .battery import EnergyEstimator
 from .events import EventLog
-from .geometry import Cell, GeoFrame, GridFrame
+from .clearance import clearance, safe_route
+from .geometry import Cell, GeoFrame, GridFrame, cell_centre
 from .link.connection import MavConnection
 from .link.mission_protocol import MissionClient
 from .mission import Mission, MissionSpec, Waypoint, build_mission
@@ -63,6 +64,7 @@ class AgentOptions:
     reach_m: float = 0.45            # a planned cell counts as visited within this distance
     full_pct: float = 99.0           # recharge until the battery reads this much
     sonar_tolerance_m: float = 0.05
+    clearance_m: float = 0.3         # keep flown legs this far from obstacles and unknown cells
     ready_timeout_s: float = 120.0   # wait this long for a position estimate
     charge_timeout_s: float = 7200.0  # vehicle seconds to wait at the dock for a full battery
     stall_timeout_s: float = 120.0   # vehicle seconds without progress before we call it stuck
@@ -396,11 +398,14 @@ class Agent:
         spec = MissionSpec(self.frame, self._geo(), self.opts.depth_m, self.opts.coverage_speed,
                            self.opts.transit_speed)
         points = [Waypoint(s.cell, s.segment) for s in leg]
-        if divert:  # the plan turned: go back to the committed cell's centre before the new way
+        if divert or not self._clear_from_here(leg[0].cell):
+            # the plan turned, or the straight way from where the vehicle is now is too close to
+            # an obstacle: go back to the committed cell's centre first
             points.insert(0, Waypoint(self.planner.position, leg[0].segment))
         last = leg[-1].cell
-        tail = [] if last == self.frame.dock else end_state.home_path(last)[1:]
-        mission = build_mission(spec, points, tail)
+        tail = [Waypoint(c, "retreat", True) for c in ([] if last == self.frame.dock else end_state.home_path(last)[1:])]
+        mission = build_mission(spec, self._with_clearance([Waypoint(self.planner.position, "coverage")] + points)[1:],
+                                self._with_clearance([points[-1]] + tail)[1:])
         await self.missions.upload(mission.items)
         self.stats.uploads += 1
         self.mission = mission
@@ -411,6 +416,23 @@ class Agent:
         self.events.emit("upload", items=len(mission.items), leg_steps=len(leg), tail=len(tail),
                          first_seq=first)
         await self._ensure_auto_armed()
+
+    def _with_clearance(self, points: list[Waypoint]) -> list[Waypoint]:
+        """Replace legs that pass too close to an obstacle by detours that keep the margin."""
+        blocked = self.planner.grid.blocked
+        margin = self.opts.clearance_m / self.frame.cell_m
+        out = points[:1]
+        for p, q in zip(points, points[1:]):
+            out.extend(Waypoint(c, q.segment, q.tail) for c in safe_route(blocked, [p.cell, q.cell], margin)[1:])
+        return out
+
+    def _clear_from_here(self, cell: Cell) -> bool:
+        pose = self.telemetry.pose
+        if pose is None:
+            return True
+        here = self.frame.local_to_grid(pose.north, pose.east)
+        margin = self.opts.clearance_m / self.frame.cell_m
+        return clearance(self.planner.grid.blocked, here, cell_centre(cell), margin) >= margin
 
     def _geo(self) -> GeoFrame:
         if self.telemetry.geo is None:

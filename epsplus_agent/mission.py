@@ -85,9 +85,9 @@ class Mission:
         return min(tail) if tail else len(self.items)
 
 
-def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Cell]) -> Mission:
+def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Waypoint]) -> Mission:
     """Mission for a leg followed by the fail-safe way home (``tail``, ending at the dock)."""
-    points = merge_collinear(list(leg)) + merge_collinear([Waypoint(c, "retreat", True) for c in tail])
+    points = merge_collinear(list(leg)) + merge_collinear(list(tail))
     items = [_home_item(spec)]
     waypoints: dict[int, Waypoint] = {}
     speed = None
