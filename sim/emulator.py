@@ -370,11 +370,14 @@ class Emulator:
     def protocol_time(self) -> float:
         """Clock for mission-protocol re-requests and timeouts.
 
-        Lock-step: simulated time (exact, repeatable). Real time: wall seconds, because the
-        client on the other end keeps wall-clock timers; at 100x an 8 s simulated timeout
-        would be 80 ms of wall time, which no real ground station meets.
+        Simulated time by default, as ArduPilot SITL does under SIM_SPEEDUP (so at 100x the 8 s
+        cancel is 80 ms of wall time: scale ``retry_s``/``timeout_s`` by the speed-up, or set
+        ``MissionServerConfig(wall_clock_timers=True)`` in real-time mode, for a client with
+        wall-clock timers).
         """
-        return self.sim_time if self.cfg.lockstep else time.monotonic()
+        if self.cfg.mission.wall_clock_timers and not self.cfg.lockstep:
+            return time.monotonic()
+        return self.sim_time
 
     @property
     def mode_name(self) -> str:

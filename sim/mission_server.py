@@ -94,6 +94,7 @@ class MissionServerConfig:
     capacity: int = 700  # items including home
     retry_s: float = 1.0
     timeout_s: float = 8.0
+    wall_clock_timers: bool = False  # real-time mode only: retry/timeout on wall seconds
 
 
 @dataclass

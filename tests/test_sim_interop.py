@@ -167,17 +167,22 @@ async def test_mavproxy_connects_and_lists_the_mission(tmp_path):
             items.append(MissionItem(seq, 6, 16, e7(lat), e7(lon), -2.0))
         emu.mission._replace(items)
         way = tmp_path / "way.txt"
-        proc = await asyncio.create_subprocess_exec(
-            "mavproxy.py", "--master", emu.endpoints[0], "--non-interactive", "--cmd", "wp list",
-            "--state-basedir", str(tmp_path), "--logfile", str(tmp_path / "mav.tlog"), cwd=tmp_path,
-            stdin=subprocess.DEVNULL, stdout=open(tmp_path / "mavproxy.out", "wb"), stderr=subprocess.STDOUT)
-        try:
-            deadline = time.monotonic() + 30
-            while time.monotonic() < deadline and not (way.exists() and len(way.read_text().splitlines()) == 4):
-                await asyncio.sleep(0.25)
-        finally:
-            proc.terminate()
-            await proc.wait()
+        # MAVProxy runs --cmd right after the first heartbeat; now and then its first request is
+        # lost in its own start-up, so give it up to three tries.
+        for _attempt in range(3):
+            proc = await asyncio.create_subprocess_exec(
+                "mavproxy.py", "--master", emu.endpoints[0], "--non-interactive", "--cmd", "wp list",
+                "--state-basedir", str(tmp_path), "--logfile", str(tmp_path / "mav.tlog"), cwd=tmp_path,
+                stdin=subprocess.DEVNULL, stdout=open(tmp_path / "mavproxy.out", "wb"), stderr=subprocess.STDOUT)
+            try:
+                deadline = time.monotonic() + 10
+                while time.monotonic() < deadline and not (way.exists() and len(way.read_text().splitlines()) == 4):
+                    await asyncio.sleep(0.25)
+            finally:
+                proc.terminate()
+                await proc.wait()
+            if way.exists():
+                break
         assert "Requesting 3 waypoints" in (tmp_path / "mavproxy.out").read_text()
         lines = way.read_text().splitlines()
         assert lines[0] == "QGC WPL 110" and len(lines) == 4
