@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections import deque
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -36,7 +37,7 @@ from .planner.epsplus import EpsilonStarPlus, Step
 from .sonar import Observation, VirtualSonar, readings_to_cells
 from .telemetry import Pose, RangeReading, Telemetry
 
-AUTO = 3  # ArduSub custom mode numbers (pymavlink mode_mapping_sub)
+AUTO, GUIDED = 3, 4  # ArduSub custom mode numbers (pymavlink mode_mapping_sub)
 
 # What the agent asks the vehicle for (Hz). LOCAL_POSITION_NED must be asked for on ArduSub;
 # the others are turned down from ArduSub's defaults so a sped-up simulation stays cheap.
@@ -47,8 +48,13 @@ STREAMS_HZ = {
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 1.0,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 2.0,
     mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: 2.5,
-    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 1.0,
+    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 0.5,
+    mavlink.MAVLINK_MSG_ID_RANGEFINDER: 0.5,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 0.5,
+    mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 0.5,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 2.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0,   # 0 = stop: intervals are per link, the GCS keeps its own
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 0.0,
 }
 
 
@@ -64,7 +70,9 @@ class AgentOptions:
     reach_m: float = 0.45            # a planned cell counts as visited within this distance
     full_pct: float = 99.0           # recharge until the battery reads this much
     sonar_tolerance_m: float = 0.05
+    resweep_m: float = 0.3           # use a new sonar sweep once the vehicle has moved this far
     clearance_m: float = 0.3         # keep flown legs this far from obstacles and unknown cells
+    max_padding: int = 150           # highest item number a mission's first waypoint may take
     ready_timeout_s: float = 120.0   # wait this long for a position estimate
     charge_timeout_s: float = 7200.0  # vehicle seconds to wait at the dock for a full battery
     stall_timeout_s: float = 120.0   # vehicle seconds without progress before we call it stuck
@@ -127,8 +135,9 @@ class Agent:
         self._last_pose: Pose | None = None
         self._last_pct: float | None = None
         self._odo_at_commit = 0.0
+        self._speed: float | None = None
         self._swept = False
-        self._unplaced: list[RangeReading] = []
+        self._unplaced: deque[list[RangeReading]] = deque(maxlen=50)
         self._swept_at: tuple[float, float, float] | None = None
 
     # -- setup ------------------------------------------------------------------------------
@@ -186,30 +195,28 @@ class Agent:
             if self.virtual_sonar is not None and self.telemetry.pose is not None:
                 readings = self.virtual_sonar.sweep(self.telemetry.pose)
         if readings and (self.virtual_sonar is None or kind != "OBSTACLE_DISTANCE"):
-            self._unplaced.extend(readings)
-        if self._unplaced:
-            self._place_readings()
+            self._unplaced.append(readings)
+        while self._unplaced and self.telemetry.placeable(self._unplaced[0][0]):
+            self._use_sweep(self._unplaced.popleft())
 
-    def _place_readings(self) -> None:
-        """Use the readings taken up to the latest pose: each is placed where the vehicle was.
+    def _use_sweep(self, sweep: list[RangeReading]) -> None:
+        """Map one sweep, placed at the pose and heading of its own instant.
 
         A sweep often arrives before the pose of the same instant; placing it at the older pose
-        would put every echo up to a sample's worth of travel off, and echoes off by a few
-        centimetres mark free cells as obstacles.
+        would put every echo a sample's worth of travel off, and echoes a few centimetres off
+        mark free cells as obstacles. Sweeps from (nearly) the same place and heading as the
+        last one used teach nothing new and are skipped: that is most of the sensing cost.
         """
-        ready = [r for r in self._unplaced if self.telemetry.placeable(r)]
-        if not ready:
+        placed = self.telemetry.place(sweep[0])
+        if placed is None:
             return
-        self._unplaced = [r for r in self._unplaced if not self.telemetry.placeable(r)][-500:]
-        placed = self.telemetry.place(ready[-1])
-        if placed is not None and self._swept_at is not None:
-            pose, bearing = placed
-            (n, e, b) = self._swept_at
-            if math.hypot(pose.north - n, pose.east - e) < 0.15 and abs((bearing - b + 180) % 360 - 180) < 5:
-                return  # the vehicle has not moved since the last sweep: nothing new to see
-        if placed is not None:
-            self._swept_at = (placed[0].north, placed[0].east, placed[1])
-        self._on_readings(ready)
+        pose, bearing = placed
+        if self._swept_at is not None:
+            n, e, b = self._swept_at
+            if math.hypot(pose.north - n, pose.east - e) < self.opts.resweep_m and abs((bearing - b + 180) % 360 - 180) < 10:
+                return
+        self._swept_at = (pose.north, pose.east, bearing)
+        self._on_readings(sweep)
 
     def _on_readings(self, readings: list[RangeReading]) -> None:
         obs = readings_to_cells(readings, self.telemetry.place, self.frame, self.planner_shape,
@@ -330,6 +337,8 @@ class Agent:
         self.stats.energy_model_used += self.planner.config.energy.cost(metres, step.segment)
         self.stats.steps += 1
         self.flown.append(step)
+        self.events.emit("step", cell=list(step.cell), segment=step.segment, covers=step.covers,
+                         energy_left=round(step.energy_left, 2), vehicle_t=round(self._vehicle_time(), 2))
 
     def _near(self, pose: Pose | None, cell: Cell, within: float | None = None) -> bool:
         if pose is None:
@@ -338,15 +347,16 @@ class Agent:
         return math.hypot(pose.north - north, pose.east - east) <= (within or self.opts.reach_m)
 
     async def _replan(self) -> None:
-        """Plan ahead from the committed state; upload if the plan changed or grew enough."""
+        """Plan ahead from the committed state; upload if the plan changed or grew enough.
+
+        A plan that continues the one the vehicle is flying is uploaded on the fly. A plan that
+        turns away from it (new obstacles, a retreat) is uploaded with the vehicle holding
+        still: otherwise it would keep flying the old plan while the upload is under way and
+        the new mission would start from a place the plan never saw.
+        """
         self._new_obstacle = False
         old = self._leg
-        leg, states = self._look_ahead()
-        while leg and leg[0].cell == self.planner.position:  # a zero-length step: done already
-            self._leg, self._states = leg, states
-            self._adopt()
-            leg, states = self._leg, self._states
-            old = old[1:] if old and old[0].cell == self.planner.position else old
+        leg, states = self._plan_from_here()
         same_prefix = [s.cell for s in leg[: len(old)]] == [s.cell for s in old]
         grew = len(leg) - len(old) >= self.opts.extend_after_steps
         ends_home = bool(leg) and leg[-1].cell == self.frame.dock and not (old and old[-1].cell == self.frame.dock)
@@ -355,11 +365,41 @@ class Agent:
         if not leg:
             self._leg, self._states = [], []
             return
+        turns = not same_prefix or not self._clear_from_here(leg[0].cell)
+        renumber = (self.telemetry.mission_seq or 0) >= self.opts.max_padding
+        if (turns or renumber) and self._moving():
+            await self._hold()
+            self._commit_reached()
+            leg, states = self._plan_from_here()
+            if not leg:
+                self._leg, self._states = [], []
+                return
         self._log_decisions(old, leg)
-        divert = (not old or not same_prefix) and not self._near(self.telemetry.pose, self.planner.position, 0.1)
         self._leg, self._states = leg, states
         self._pending = Observation(frozenset(), frozenset())
-        await self._upload(leg, states[-1], divert)
+        await self._upload(leg, states[-1], back=not self._near(self.telemetry.pose, self.planner.position, 0.1)
+                           and (turns or not self._moving()))
+
+    def _plan_from_here(self) -> tuple[list[Step], list[EpsilonStarPlus]]:
+        """Look ahead, committing zero-length steps (tasking the cell the vehicle is in)."""
+        leg, states = self._look_ahead()
+        while leg and leg[0].cell == self.planner.position:
+            self._leg, self._states = leg, states
+            self._adopt()
+            leg, states = self._leg, self._states
+        return leg, states
+
+    async def _hold(self) -> None:
+        """Stop the vehicle where it is (GUIDED holds position on ArduSub) before a turn of plan."""
+        await self.link.set_mode(GUIDED)
+        self.events.emit("hold", at=_pose_list(self.telemetry.pose), why="the plan turns away from the mission")
+        start = self._vehicle_time()
+        await self._wait_for(lambda: not self._moving() or self._vehicle_time() - start > 5.0, 30.0,
+                             "the vehicle did not stop")
+
+    def _moving(self) -> bool:
+        pose = self.telemetry.pose
+        return pose is not None and pose.speed > 0.05
 
     def _look_ahead(self) -> tuple[list[Step], list[EpsilonStarPlus]]:
         """Steps the planner would take from here while every target is known free."""
@@ -394,28 +434,53 @@ class Agent:
         self.events.emit("plan", steps=[list(s.cell) for s in leg], segments=sorted(kinds),
                          energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg")
 
-    async def _upload(self, leg: list[Step], end_state: EpsilonStarPlus, divert: bool) -> None:
+    async def _upload(self, leg: list[Step], end_state: EpsilonStarPlus, back: bool) -> None:
         spec = MissionSpec(self.frame, self._geo(), self.opts.depth_m, self.opts.coverage_speed,
                            self.opts.transit_speed)
         points = [Waypoint(s.cell, s.segment) for s in leg]
-        if divert or not self._clear_from_here(leg[0].cell):
-            # the plan turned, or the straight way from where the vehicle is now is too close to
-            # an obstacle: go back to the committed cell's centre first
+        if back:  # start from the committed cell's centre: the plan's segments start there
             points.insert(0, Waypoint(self.planner.position, leg[0].segment))
         last = leg[-1].cell
         tail = [Waypoint(c, "retreat", True) for c in ([] if last == self.frame.dock else end_state.home_path(last)[1:])]
         mission = build_mission(spec, self._with_clearance([Waypoint(self.planner.position, "coverage")] + points)[1:],
-                                self._with_clearance([points[-1]] + tail)[1:])
+                                self._with_clearance([points[-1]] + tail)[1:], self._first_seq())
         await self.missions.upload(mission.items)
         self.stats.uploads += 1
         self.mission = mission
         if self.on_upload:
             self.on_upload(mission)
         first = min(mission.waypoints)
-        await self.missions.set_current(first)
+        current = self.telemetry.mission_seq
+        if not self._moving() or not self._running() or current is None or current < first:
+            await self.missions.set_current(first)
+        # else: the vehicle already flies an item of the new mission that continues the plan
+        # (the padding put it there), and resetting it would send it back
+        await self._command_speed(mission.waypoints[first].segment)
         self.events.emit("upload", items=len(mission.items), leg_steps=len(leg), tail=len(tail),
                          first_seq=first)
         await self._ensure_auto_armed()
+
+    def _first_seq(self) -> int:
+        """Where the next mission's first waypoint goes: the item number the vehicle is flying.
+
+        A vehicle at rest takes MISSION_SET_CURRENT without a race, so its missions start at 2.
+        Numbers grow by the waypoints passed with each upload in flight; past ``max_padding``
+        the agent holds the vehicle once and starts again at 2 (see :meth:`_replan`).
+        """
+        seq = self.telemetry.mission_seq
+        if not self._moving() or not self._running() or seq is None:
+            return 2
+        return min(max(seq, 2), self.opts.max_padding)
+
+    def _running(self) -> bool:
+        return self.mission is not None and self.link.mode == AUTO and self.link.armed
+
+    async def _command_speed(self, segment: str) -> None:
+        """Set the leg's speed now: a DO_CHANGE_SPEED item before the current one is skipped."""
+        speed = self.opts.coverage_speed if segment == "coverage" else self.opts.transit_speed
+        if speed != self._speed:
+            await self.link.command_long(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, speed, -1, 0, 0, 0, 0)
+            self._speed = speed
 
     def _with_clearance(self, points: list[Waypoint]) -> list[Waypoint]:
         """Replace legs that pass too close to an obstacle by detours that keep the margin."""

@@ -85,10 +85,21 @@ class Mission:
         return min(tail) if tail else len(self.items)
 
 
-def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Waypoint]) -> Mission:
-    """Mission for a leg followed by the fail-safe way home (``tail``, ending at the dock)."""
+def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Waypoint],
+                  first_seq: int = 2) -> Mission:
+    """Mission for a leg followed by the fail-safe way home (``tail``, ending at the dock).
+
+    The first waypoint is placed at ``first_seq`` (padding with speed items before it). When a
+    mission is replaced in flight, ArduPilot keeps its current item number (it finishes the
+    command it was flying, then carries on from that number in the new mission), so putting
+    the new first waypoint at the number the vehicle is on makes the switch seamless whatever
+    the autopilot does in the moment before MISSION_SET_CURRENT lands.
+    """
     points = merge_collinear(list(leg)) + merge_collinear(list(tail))
     items = [_home_item(spec)]
+    first_speed = spec.speed_for(points[0].segment) if points else spec.transit_speed
+    while len(items) < max(first_seq, 2) - 1:
+        items.append(_speed_item(len(items), first_speed))
     waypoints: dict[int, Waypoint] = {}
     speed = None
     for p in points:

@@ -28,6 +28,7 @@ class Pose:
     north: float      # metres from the dock
     east: float
     depth: float      # metres below the surface (positive down)
+    speed: float = 0.0  # horizontal, m/s
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,7 @@ class Telemetry:
     yaw_deg: float | None = None
     battery: BatteryReading | None = None
     altitude_m: float | None = None         # downward rangefinder: height above the bottom
+    mission_seq: int | None = None          # MISSION_CURRENT: the item the vehicle is flying
     dropped: Counter = field(default_factory=Counter)
     _poses: deque = field(default_factory=lambda: deque(maxlen=64))
     _yaws: deque = field(default_factory=lambda: deque(maxlen=64))
@@ -92,7 +94,8 @@ class Telemetry:
         if self.dock_ned is None:
             self.dock_ned = (msg.x, msg.y)
         self._local_seen = True
-        self._add_pose(Pose(msg.time_boot_ms / 1000.0, msg.x - self.dock_ned[0], msg.y - self.dock_ned[1], msg.z))
+        speed = math.hypot(msg.vx, msg.vy) if _finite(msg.vx, msg.vy) else 0.0
+        self._add_pose(Pose(msg.time_boot_ms / 1000.0, msg.x - self.dock_ned[0], msg.y - self.dock_ned[1], msg.z, speed))
 
     def _on_global_position_int(self, msg) -> None:
         lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
@@ -103,7 +106,8 @@ class Telemetry:
         if self._local_seen:
             return None  # LOCAL_POSITION_NED is finer and arrives faster; use it once we have it
         north, east = self.geo.to_local(lat, lon)
-        self._add_pose(Pose(msg.time_boot_ms / 1000.0, north, east, -msg.relative_alt / 1000.0))
+        speed = math.hypot(msg.vx, msg.vy) / 100.0
+        self._add_pose(Pose(msg.time_boot_ms / 1000.0, north, east, -msg.relative_alt / 1000.0, speed))
         return None
 
     def _on_battery_status(self, msg) -> None:
@@ -128,6 +132,14 @@ class Telemetry:
         amps = None if msg.current_battery == -1 else msg.current_battery / 100.0
         self.battery = BatteryReading(self._now(), pct, None, volts, amps)
         return None
+
+    def _on_mission_current(self, msg) -> None:
+        self.mission_seq = int(msg.seq)
+
+    def _on_mission_item_reached(self, msg) -> None:
+        # the vehicle moves on at once; MISSION_CURRENT says so only at its next report
+        if self.mission_seq is None or msg.seq >= self.mission_seq:
+            self.mission_seq = int(msg.seq) + 1
 
     def _on_rangefinder(self, msg) -> None:
         if not _finite(msg.distance) or msg.distance < 0:
@@ -231,4 +243,4 @@ class Telemetry:
         a, b = self._poses[i - 1], self._poses[i]
         w = 0.0 if b.t == a.t else (t - a.t) / (b.t - a.t)
         return Pose(t, a.north + w * (b.north - a.north), a.east + w * (b.east - a.east),
-                    a.depth + w * (b.depth - a.depth))
+                    a.depth + w * (b.depth - a.depth), b.speed)

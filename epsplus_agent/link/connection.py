@@ -293,6 +293,7 @@ class MavConnection:
     def _start(self, heartbeat_rate: float) -> None:
         self._master.mav.set_send_callback(self._on_sent)
         self._patch_stream_eof()
+        self._read_in_chunks()
         self._watch_fd()
         self._tasks.append(asyncio.create_task(self._heartbeat_loop(1.0 / heartbeat_rate)))
         self._tasks.append(asyncio.create_task(self._housekeeping_loop()))
@@ -562,6 +563,18 @@ class MavConnection:
             self.tlog.write(bytes(msg.get_msgbuf()))
 
     # ---- stream sockets: EOF and reconnect
+
+    def _read_in_chunks(self) -> None:
+        """Read a TCP stream in large chunks instead of pymavlink's bytes-needed reads.
+
+        pymavlink asks the socket for exactly the bytes of the next frame: two system calls per
+        message. At telemetry rates of a sped-up simulation that is most of the reader's time.
+        The parser keeps whatever extra bytes arrive and hands out one message per call.
+        """
+        if not self.spec.device.startswith(("tcp:", "tcpin:")):
+            return
+        recv = self._master.recv
+        self._master.recv = lambda n=None: recv(65536)
 
     def _patch_stream_eof(self) -> None:
         """pymavlink only prints on a TCP EOF; make it an exception the reader can act on."""
