@@ -69,6 +69,7 @@ class AgentOptions:
     extend_after_steps: int = 2      # re-upload when the plan grew by this many steps
     reach_m: float = 0.45            # a planned cell counts as visited within this distance
     full_pct: float = 99.0           # recharge until the battery reads this much
+    reserve_pct: float = 5.0         # never plan to use the last this-many % of E0
     sonar_tolerance_m: float = 0.05
     resweep_m: float = 0.3           # use a new sonar sweep once the vehicle has moved this far
     clearance_m: float = 0.3         # keep flown legs this far from obstacles and unknown cells
@@ -293,7 +294,13 @@ class Agent:
                 last_progress = self._vehicle_time()
                 if self.on_progress:
                     self.on_progress(self)
-            if moved or self._new_obstacle:
+            if self._on_tail():
+                # the leg ran out before the next upload landed: the vehicle has started home on
+                # the fail-safe tail. Stop it and carry on from the last committed cell.
+                self.stats.tail_entries += 1
+                self.events.emit("tail_entered", seq=self.telemetry.mission_seq, at=list(self.planner.position))
+                await self._replan(force=True)
+            elif moved or self._new_obstacle:
                 await self._replan()
             elif self._vehicle_time() - last_progress > self.opts.stall_timeout_s:
                 raise AgentError(f"the vehicle made no progress for {self.opts.stall_timeout_s:.0f} s")
@@ -346,28 +353,33 @@ class Agent:
         north, east = self.frame.cell_to_local(cell)
         return math.hypot(pose.north - north, pose.east - east) <= (within or self.opts.reach_m)
 
-    async def _replan(self) -> None:
+    def _on_tail(self) -> bool:
+        seq = self.telemetry.mission_seq
+        return (self.mission is not None and seq is not None and seq >= self.mission.tail_start
+                and bool(self._leg) and self._leg[-1].cell != self.frame.dock)
+
+    async def _replan(self, force: bool = False) -> None:
         """Plan ahead from the committed state; upload if the plan changed or grew enough.
 
-        A plan that continues the one the vehicle is flying is uploaded on the fly. A plan that
-        turns away from it (new obstacles, a retreat) is uploaded with the vehicle holding
-        still: otherwise it would keep flying the old plan while the upload is under way and
-        the new mission would start from a place the plan never saw.
+        A new plan that passes through the waypoint the vehicle is flying to is uploaded on
+        the fly, joined at that waypoint. One that turns away before it (new obstacles, a
+        retreat) is uploaded with the vehicle holding still: a moving vehicle would otherwise
+        keep flying the old plan during the upload and start the new mission from a place the
+        plan never saw.
         """
         self._new_obstacle = False
         old = self._leg
         leg, states = self._plan_from_here()
-        same_prefix = [s.cell for s in leg[: len(old)]] == [s.cell for s in old]
-        grew = len(leg) - len(old) >= self.opts.extend_after_steps
-        ends_home = bool(leg) and leg[-1].cell == self.frame.dock and not (old and old[-1].cell == self.frame.dock)
-        if old and same_prefix and not grew and not ends_home:
-            return
         if not leg:
             self._leg, self._states = [], []
             return
-        turns = not same_prefix or not self._clear_from_here(leg[0].cell)
-        renumber = (self.telemetry.mission_seq or 0) >= self.opts.max_padding
-        if (turns or renumber) and self._moving():
+        same_prefix = [s.cell for s in leg[: len(old)]] == [s.cell for s in old]
+        grew = len(leg) - len(old) >= self.opts.extend_after_steps
+        ends_home = leg[-1].cell == self.frame.dock and not (old and old[-1].cell == self.frame.dock)
+        if old and same_prefix and not grew and not ends_home and not force:
+            return
+        join = self._join_index(old, leg) if self._moving() else None
+        if self._moving() and join is None:
             await self._hold()
             self._commit_reached()
             leg, states = self._plan_from_here()
@@ -377,8 +389,27 @@ class Agent:
         self._log_decisions(old, leg)
         self._leg, self._states = leg, states
         self._pending = Observation(frozenset(), frozenset())
-        await self._upload(leg, states[-1], back=not self._near(self.telemetry.pose, self.planner.position, 0.1)
-                           and (turns or not self._moving()))
+        await self._upload(leg, states[-1], join)
+
+    def _join_index(self, old: list[Step], leg: list[Step]) -> int | None:
+        """Where a new plan can take over from the mission in flight, or None (hold first).
+
+        That is the leg index of the waypoint the vehicle is flying to, if the new plan goes
+        the same way up to it, the straight way there keeps the clearance, and the item
+        number is low enough to pad the new mission up to it.
+        """
+        seq = self.telemetry.mission_seq
+        if self.mission is None or seq is None or not 2 <= seq <= self.opts.max_padding:
+            return None
+        target = self.mission.waypoints.get(seq)
+        if target is None or target.tail or not self._clear_from_here(target.cell):
+            return None
+        for j, (a, b) in enumerate(zip(old, leg)):
+            if a.cell != b.cell:
+                return None
+            if b.cell == target.cell:
+                return j
+        return None
 
     def _plan_from_here(self) -> tuple[list[Step], list[EpsilonStarPlus]]:
         """Look ahead, committing zero-length steps (tasking the cell the vehicle is in)."""
@@ -434,46 +465,45 @@ class Agent:
         self.events.emit("plan", steps=[list(s.cell) for s in leg], segments=sorted(kinds),
                          energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg")
 
-    async def _upload(self, leg: list[Step], end_state: EpsilonStarPlus, back: bool) -> None:
+    async def _upload(self, leg: list[Step], end_state: EpsilonStarPlus, join: int | None) -> None:
+        """Upload leg + fail-safe tail, and make the vehicle fly it.
+
+        ``join`` is None for a vehicle at rest: the mission starts at item 2 (from the committed
+        cell's centre if the vehicle is not on it) and MISSION_SET_CURRENT starts it. Otherwise
+        the mission starts with the leg's waypoint ``join``, the one the vehicle is flying to,
+        padded to the item number it has now: whether the autopilot keeps flying its current
+        command or takes the new one, and whether it reaches that waypoint during the upload
+        or after, it goes on along the plan. No MISSION_SET_CURRENT is sent: it would race.
+        """
         spec = MissionSpec(self.frame, self._geo(), self.opts.depth_m, self.opts.coverage_speed,
                            self.opts.transit_speed)
-        points = [Waypoint(s.cell, s.segment) for s in leg]
-        if back:  # start from the committed cell's centre: the plan's segments start there
-            points.insert(0, Waypoint(self.planner.position, leg[0].segment))
+        if join is None:
+            start = self.planner.position
+            points = [Waypoint(s.cell, s.segment) for s in leg]
+            if not self._near(self.telemetry.pose, start, 0.1):
+                points.insert(0, Waypoint(start, leg[0].segment))
+            first_seq = 2
+        else:
+            start = leg[join].cell
+            points = [Waypoint(s.cell, s.segment) for s in leg[join:]]
+            first_seq = self.telemetry.mission_seq or 2
         last = leg[-1].cell
         tail = [Waypoint(c, "retreat", True) for c in ([] if last == self.frame.dock else end_state.home_path(last)[1:])]
-        mission = build_mission(spec, self._with_clearance([Waypoint(self.planner.position, "coverage")] + points)[1:],
-                                self._with_clearance([points[-1]] + tail)[1:], self._first_seq())
+        route = self._with_clearance([Waypoint(start, "coverage")] + points)[1:] if join is None else \
+            points[:1] + self._with_clearance(points)[1:]
+        mission = build_mission(spec, route, self._with_clearance([points[-1]] + tail)[1:], first_seq)
         await self.missions.upload(mission.items)
         self.stats.uploads += 1
         self.mission = mission
         if self.on_upload:
             self.on_upload(mission)
         first = min(mission.waypoints)
-        current = self.telemetry.mission_seq
-        if not self._moving() or not self._running() or current is None or current < first:
+        if join is None:
             await self.missions.set_current(first)
-        # else: the vehicle already flies an item of the new mission that continues the plan
-        # (the padding put it there), and resetting it would send it back
         await self._command_speed(mission.waypoints[first].segment)
         self.events.emit("upload", items=len(mission.items), leg_steps=len(leg), tail=len(tail),
-                         first_seq=first)
+                         first_seq=first, in_flight=join is not None)
         await self._ensure_auto_armed()
-
-    def _first_seq(self) -> int:
-        """Where the next mission's first waypoint goes: the item number the vehicle is flying.
-
-        A vehicle at rest takes MISSION_SET_CURRENT without a race, so its missions start at 2.
-        Numbers grow by the waypoints passed with each upload in flight; past ``max_padding``
-        the agent holds the vehicle once and starts again at 2 (see :meth:`_replan`).
-        """
-        seq = self.telemetry.mission_seq
-        if not self._moving() or not self._running() or seq is None:
-            return 2
-        return min(max(seq, 2), self.opts.max_padding)
-
-    def _running(self) -> bool:
-        return self.mission is not None and self.link.mode == AUTO and self.link.armed
 
     async def _command_speed(self, segment: str) -> None:
         """Set the leg's speed now: a DO_CHANGE_SPEED item before the current one is skipped."""

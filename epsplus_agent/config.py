@@ -57,7 +57,7 @@ _RANGES: dict[tuple[str, str], tuple[float, float]] = {
     ("vehicle", "transit_speed"): (0.01, 10.0), ("vehicle", "dock_lat"): (-90.0, 90.0),
     ("vehicle", "dock_lon"): (-180.0, 180.0), ("link", "source_system"): (1, 254),
     ("link", "target_system"): (1, 255), ("link", "heartbeat_timeout_s"): (0.1, 600.0),
-    ("agent", "full_pct"): (1.0, 100.0), ("agent", "max_leg_steps"): (1, 10_000),
+    ("agent", "full_pct"): (1.0, 100.0), ("agent", "reserve_pct"): (0.0, 50.0), ("agent", "max_leg_steps"): (1, 10_000),
     ("agent", "extend_after_steps"): (1, 10_000), ("agent", "reach_m"): (0.01, 10.0),
     ("agent", "sonar_tolerance_m"): (0.0, 1.0),
 }

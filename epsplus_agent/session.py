@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -28,6 +28,7 @@ from .events import EventLog
 from .geometry import GridFrame
 from .link.connection import MavConnection
 from .mission import Mission
+from .planner.energy import EnergyModel
 from .planner.epsplus import EpsilonStarPlus, PlannerConfig
 from .planner.grid import E, O
 from .plot import plot_trajectory
@@ -55,10 +56,21 @@ class Outputs:
     picture = property(lambda self: self.root / "trajectory.png")
 
 
+def flight_energy(cfg: Config) -> EnergyModel:
+    """The scenario's energy model with the agent's safety reserve.
+
+    A real battery is read to the percent and also drains while the vehicle turns, holds or
+    waits for an upload; the reserve (``[agent] reserve_pct`` of E0, unless the scenario asks
+    for more) is what keeps those from ever running it flat.
+    """
+    e = cfg.scenario.energy
+    return replace(e, reserve=max(e.reserve, e.capacity * cfg.agent.reserve_pct / 100.0))
+
+
 def make_planner(cfg: Config, shape: tuple[int, int], dock) -> EpsilonStarPlus:
     sc = cfg.scenario
     return EpsilonStarPlus(PlannerConfig(
-        shape=shape, dock=dock, cell_m=sc.map.cell_m, energy=sc.energy, strategy=sc.planner.strategy,
+        shape=shape, dock=dock, cell_m=sc.map.cell_m, energy=flight_energy(cfg), strategy=sc.planner.strategy,
         level0_radius=sc.planner.level0_radius, coarse_radius=sc.planner.coarse_radius,
         turn_weight=sc.planner.turn_weight, restart=sc.planner.restart))
 
