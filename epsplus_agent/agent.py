@@ -73,7 +73,7 @@ class AgentOptions:
     sonar_tolerance_m: float = 0.05
     resweep_m: float = 0.3           # use a new sonar sweep once the vehicle has moved this far
     clearance_m: float = 0.3         # keep flown legs this far from obstacles and unknown cells
-    max_padding: int = 150           # highest item number a mission's first waypoint may take
+    max_padding: int = 40            # highest item number a mission's first waypoint may take
     ready_timeout_s: float = 120.0   # wait this long for a position estimate
     charge_timeout_s: float = 7200.0  # vehicle seconds to wait at the dock for a full battery
     stall_timeout_s: float = 120.0   # vehicle seconds without progress before we call it stuck
@@ -303,6 +303,7 @@ class Agent:
             elif moved or self._new_obstacle:
                 await self._replan()
             elif self._vehicle_time() - last_progress > self.opts.stall_timeout_s:
+                self.events.emit("stalled", **self._situation())
                 raise AgentError(f"the vehicle made no progress for {self.opts.stall_timeout_s:.0f} s")
 
     def _commit_reached(self) -> bool:
@@ -353,6 +354,14 @@ class Agent:
         north, east = self.frame.cell_to_local(cell)
         return math.hypot(pose.north - north, pose.east - east) <= (within or self.opts.reach_m)
 
+    def _situation(self) -> dict:
+        """What the agent believes, for the event log when something goes wrong."""
+        pose = self.telemetry.pose
+        return {"at": list(self.planner.position), "pose": _pose_list(pose), "moving": self._moving(),
+                "leg": [list(s.cell) for s in self._leg[:8]], "seq": self.telemetry.mission_seq,
+                "tail_start": None if self.mission is None else self.mission.tail_start,
+                "mode": self.link.mode, "armed": self.link.armed, "battery_pct": self._battery_pct()}
+
     def _on_tail(self) -> bool:
         seq = self.telemetry.mission_seq
         return (self.mission is not None and seq is not None and seq >= self.mission.tail_start
@@ -395,8 +404,10 @@ class Agent:
         """Where a new plan can take over from the mission in flight, or None (hold first).
 
         That is the leg index of the waypoint the vehicle is flying to, if the new plan goes
-        the same way up to it, the straight way there keeps the clearance, and the item
-        number is low enough to pad the new mission up to it.
+        the same way as the old one up to it *and* up to the waypoint after it (the vehicle
+        may pass the first during the upload and be on its way to the second when the new
+        mission lands), the straight way there keeps the clearance, and the item number is
+        low enough to pad the new mission up to it.
         """
         seq = self.telemetry.mission_seq
         if self.mission is None or seq is None or not 2 <= seq <= self.opts.max_padding:
@@ -404,12 +415,22 @@ class Agent:
         target = self.mission.waypoints.get(seq)
         if target is None or target.tail or not self._clear_from_here(target.cell):
             return None
+        after = self.mission.waypoints.get(self._next_waypoint_seq(seq))
+        join = None
         for j, (a, b) in enumerate(zip(old, leg)):
             if a.cell != b.cell:
                 return None
-            if b.cell == target.cell:
-                return j
+            if join is None and b.cell == target.cell:
+                join = j
+                if after is None or after.tail:
+                    return join
+            elif join is not None and b.cell == after.cell:
+                return join
         return None
+
+    def _next_waypoint_seq(self, seq: int) -> int:
+        later = [s for s in self.mission.waypoints if s > seq] if self.mission else []
+        return min(later) if later else -1
 
     def _plan_from_here(self) -> tuple[list[Step], list[EpsilonStarPlus]]:
         """Look ahead, committing zero-length steps (tasking the cell the vehicle is in)."""

@@ -168,6 +168,9 @@ async def simulate(cfg: Config, world: GridMap, out: Outputs, speedup: float, ch
                                         tlog=str(out.root / "vehicle.tlog"),
                                         mission=_wall_clock_protocol(speedup), **(emulator_options or {})))
     endpoints = emu.start(["tcp:127.0.0.1:0"])
+    # Two threads share one interpreter lock: hand it over often, so a MAVLink round trip
+    # between agent and vehicle costs a fraction of a millisecond rather than a 5 ms slice.
+    sys.setswitchinterval(0.0005)
     progress = None if quiet else Progress(int(world.reachable_from_dock().sum()), sys.stderr)
     t0 = time.monotonic()
     try:
