@@ -513,8 +513,11 @@ class Agent:
         route = self._with_clearance([Waypoint(start, "coverage")] + points)[1:] if join is None else \
             points[:1] + self._with_clearance(points)[1:]
         mission = build_mission(spec, route, self._with_clearance([points[-1]] + tail)[1:], first_seq)
+        t0, vt0, resends = time.monotonic(), self._vehicle_time(), self.missions.stats.resends
         await self.missions.upload(mission.items)
         self.stats.uploads += 1
+        upload_ms = round((time.monotonic() - t0) * 1000, 1)
+        upload_vehicle_s = round(self._vehicle_time() - vt0, 2)
         self.mission = mission
         if self.on_upload:
             self.on_upload(mission)
@@ -523,7 +526,8 @@ class Agent:
             await self.missions.set_current(first)
         await self._command_speed(mission.waypoints[first].segment)
         self.events.emit("upload", items=len(mission.items), leg_steps=len(leg), tail=len(tail),
-                         first_seq=first, in_flight=join is not None)
+                         first_seq=first, in_flight=join is not None, ms=upload_ms, vehicle_s=upload_vehicle_s,
+                         resends=self.missions.stats.resends - resends)
         await self._ensure_auto_armed()
 
     async def _command_speed(self, segment: str) -> None:

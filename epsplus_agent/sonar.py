@@ -2,7 +2,7 @@
 
 ArduSub SITL has no obstacles, so ``--virtual-sonar MAP`` makes the agent take its range
 readings from a map at the vehicle's reported position instead of from the vehicle. It uses
-:func:`geometry.cast_ray`, the very function the emulator's sonar uses, so a SITL run meets
+:func:`sweep.cast_rays`, the very function the emulator's sonar uses, so a SITL run meets
 the same obstacles an emulator run does.
 """
 from __future__ import annotations
@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
-from .geometry import Cell, GridFrame, cast_ray, ray_cells
+from .geometry import Cell, GridFrame
+from .sweep import cast_rays, sweep_cells
 from .telemetry import Pose, RangeReading
 from .world import GridMap
 
@@ -31,27 +32,32 @@ def readings_to_cells(
     """Cells seen free and cells seen blocked by a batch of readings.
 
     ``place`` gives the pose the vehicle had when a reading was taken and the beam's compass
-    bearing (for a body-frame sonar, with the heading of that instant). ``tolerance_m``
-    absorbs centimetre quantisation and pose error: free space is claimed only up to the echo
-    minus the tolerance, and the obstacle is looked up just beyond the echo. Cells off the
-    grid are left out: the grid is the whole world the planner knows.
+    bearing (for a body-frame sonar, with the heading of that instant). Readings taken at the
+    same instant and range limit (one sweep) are placed once and traced together.
+    ``tolerance_m`` absorbs centimetre quantisation and pose error (see
+    :func:`geometry.ray_cells`). Cells off the grid are left out: the grid is the whole world
+    the planner knows. Where readings disagree, the obstacle wins.
     """
     rows, cols = shape
     free: set[Cell] = set()
     hits: set[Cell] = set()
-    tol = tolerance_m / frame.cell_m
-    for reading in readings:
-        placed = place(reading)
+    groups: dict[tuple[float, float, bool], list[RangeReading]] = {}
+    for r in readings:
+        groups.setdefault((r.t, r.max_m, r.relative), []).append(r)
+    for group in groups.values():
+        placed = place(group[0])
         if placed is None:
             continue
-        pose, bearing = placed
+        pose, bearing0 = placed
+        offset = bearing0 - group[0].bearing_deg
         origin = frame.local_to_grid(pose.north, pose.east)
-        cells, hit = ray_cells(origin, bearing, reading.distance_m / frame.cell_m,
-                               reading.max_m / frame.cell_m, tol)
-        free.update(c for c in cells if 0 <= c[0] < rows and 0 <= c[1] < cols)
-        if hit is not None and 0 <= hit[0] < rows and 0 <= hit[1] < cols:
-            hits.add(hit)
-    return Observation(frozenset(free - hits), frozenset(hits))
+        f, h = sweep_cells(origin, [r.bearing_deg + offset for r in group],
+                           [r.distance_m / frame.cell_m for r in group], group[0].max_m / frame.cell_m,
+                           tolerance_m / frame.cell_m)
+        free |= f
+        hits |= h
+    inside = lambda c: 0 <= c[0] < rows and 0 <= c[1] < cols  # noqa: E731
+    return Observation(frozenset(c for c in free - hits if inside(c)), frozenset(c for c in hits if inside(c)))
 
 
 @dataclass(frozen=True)
@@ -65,11 +71,6 @@ class VirtualSonar:
     def sweep(self, pose: Pose) -> list[RangeReading]:
         frame = self.world.frame
         origin = frame.local_to_grid(pose.north, pose.east)
-        max_cells = self.range_m / frame.cell_m
-        step = 360.0 / self.beams
-        out = []
-        for i in range(self.beams):
-            bearing = i * step
-            d = cast_ray(self.world.blocked, origin, bearing, max_cells) * frame.cell_m
-            out.append(RangeReading(pose.t, bearing, d, self.range_m))
-        return out
+        bearings = [i * 360.0 / self.beams for i in range(self.beams)]
+        dist = cast_rays(self.world.blocked, origin, bearings, self.range_m / frame.cell_m) * frame.cell_m
+        return [RangeReading(pose.t, b, float(d), self.range_m) for b, d in zip(bearings, dist)]

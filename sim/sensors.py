@@ -1,4 +1,4 @@
-"""Range sensors: every horizontal reading is one :func:`cast_ray` against the hidden map.
+"""Range sensors: horizontal readings are rays cast against the hidden map (:func:`cast_rays`).
 
 Readings come from the vehicle's true position; bearings are body-relative (0 = the
 vehicle's heading, clockwise), converted to compass bearings for the ray-caster. Distances
@@ -8,16 +8,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from epsplus_agent.geometry import GridFrame, cast_ray
+from epsplus_agent.geometry import GridFrame
+from epsplus_agent.sweep import cast_rays
 
 
 def horizontal_ranges(blocked: np.ndarray, frame: GridFrame, north: float, east: float,
                       heading_deg: float, relative_bearings: list[float], max_range_m: float) -> list[float]:
     """Distance in metres to the first obstacle along each body-relative bearing (max if none)."""
     origin = frame.local_to_grid(north, east)
-    max_grid = max_range_m / frame.cell_m
-    return [cast_ray(blocked, origin, (heading_deg + rel) % 360.0, max_grid) * frame.cell_m
-            for rel in relative_bearings]
+    bearings = [(heading_deg + rel) % 360.0 for rel in relative_bearings]
+    return (cast_rays(blocked, origin, bearings, max_range_m / frame.cell_m) * frame.cell_m).tolist()
 
 
 def outside_map(blocked: np.ndarray, frame: GridFrame, north: float, east: float) -> bool:

@@ -1,0 +1,101 @@
+"""A whole sonar sweep at once: the exact traversal of :mod:`geometry`, vectorised over rays.
+
+A 72-beam sweep is the hot path of every run: the emulator casts it against the hidden map,
+the agent turns it into cells, the offline harness does both at every step. Ray by ray in
+Python that costs over a millisecond a sweep; here each ray's grid-line crossings are laid out
+as one row of an array, so a sweep costs about a tenth of that. The rules are exactly those of
+:func:`geometry.cast_ray` and :func:`geometry.ray_cells` (the tests hold the two to each other).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import bearing_vector
+
+
+def _pieces(origin, bearings, lengths):
+    """Per ray: piece start/end parameters (t in [0, 1]) and the cell of each piece.
+
+    Returns ``(t0, t1, rows, cols, valid)`` arrays of shape (rays, pieces); ``valid`` marks
+    pieces of positive length.
+    """
+    ox, oy = origin
+    rad = np.radians(np.asarray(bearings, dtype=float))
+    ux, uy = np.sin(rad), -np.cos(rad)
+    # exact axis directions: sin(180°) is 1e-16, which would invent crossings far away
+    ux[np.isclose(ux, 0.0, atol=1e-12)] = 0.0
+    uy[np.isclose(uy, 0.0, atol=1e-12)] = 0.0
+    length = np.broadcast_to(np.asarray(lengths, dtype=float), rad.shape)
+    n = int(np.ceil(length.max(initial=0.0))) + 2
+    j = np.arange(n)
+    tx = _axis_crossings(ox, ux * length, j)
+    ty = _axis_crossings(oy, uy * length, j)
+    t = np.concatenate([np.zeros((rad.size, 1)), tx, ty, np.ones((rad.size, 1))], axis=1)
+    t.sort(axis=1)
+    t0, t1 = t[:, :-1], t[:, 1:]
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(t1) & (t1 - t0 > 1e-12)
+    tm = np.where(valid, 0.5 * (t0 + np.where(np.isfinite(t1), t1, 0.0)), 0.0)
+    cols = np.floor(ox + tm * (ux * length)[:, None]).astype(np.int64)
+    rows = np.floor(oy + tm * (uy * length)[:, None]).astype(np.int64)
+    return t0, t1, rows, cols, valid
+
+
+def _axis_crossings(p: float, d: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """t in (0, 1) where p + t*d crosses integer lines (inf where it does not), shape (rays, n)."""
+    first = np.where(d > 0, np.floor(p) + 1, np.ceil(p) - 1)
+    k = first[:, None] + np.where(d > 0, 1, -1)[:, None] * j[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (k - p) / d[:, None]
+    t[(d == 0)[:, None] | ~(t > 0) | ~(t < 1)] = np.inf
+    return t
+
+
+def _blocked_at(blocked: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    h, w = blocked.shape
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    out = np.ones(rows.shape, dtype=bool)
+    out[inside] = blocked[rows[inside], cols[inside]]
+    return out
+
+
+def cast_rays(blocked: np.ndarray, origin: tuple[float, float], bearings, max_range: float) -> np.ndarray:
+    """Distances (grid units) to the first blocked cell along each bearing (max_range if none).
+
+    Outside the array counts as blocked, as in :func:`geometry.cast_ray`.
+    """
+    t0, _t1, rows, cols, valid = _pieces(origin, bearings, max_range)
+    hit = valid & _blocked_at(blocked, rows, cols)
+    first = np.where(hit.any(axis=1), np.argmax(hit, axis=1), -1)
+    dist = np.full(len(first), float(max_range))
+    got = first >= 0
+    dist[got] = t0[got, first[got]] * max_range
+    return dist
+
+
+def sweep_cells(origin: tuple[float, float], bearings, distances, max_range: float,
+                tolerance: float = 1e-6) -> tuple[set, set]:
+    """Cells seen free and cells hit by a sweep of readings (grid units).
+
+    The rules of :func:`geometry.ray_cells`, for every ray at once: free cells are entered more
+    than ``tolerance`` before the echo; the hit is the cell entered at the one crossing within
+    ``tolerance`` of the echo (the cell at ``distance + tolerance`` if none); two such crossings
+    make the echo ambiguous and claim no obstacle.
+    """
+    d = np.asarray(distances, dtype=float)
+    echo = d < max_range - 1e-9
+    reach = np.where(echo, d + tolerance, float(max_range))
+    t0, t1, rows, cols, valid = _pieces(origin, bearings, reach)
+    start = t0 * reach[:, None]
+    seen = valid & np.where(echo[:, None], start < (d - tolerance)[:, None],
+                            (np.where(np.isfinite(t1), t1, 0.0) - t0) * reach[:, None] > 1e-6)
+    near = valid & echo[:, None] & (np.abs(start - d[:, None]) <= tolerance)
+    near[:, 0] = False  # the origin's piece starts at 0, not at a crossing
+    count = near.sum(axis=1)
+    last_valid = valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1)
+    hit_index = np.where(count == 1, np.argmax(near, axis=1), last_valid)
+    has_hit = echo & (count <= 1)
+    r = np.arange(len(d))
+    hits = set(zip(rows[r[has_hit], hit_index[has_hit]].tolist(), cols[r[has_hit], hit_index[has_hit]].tolist()))
+    free = set(zip(rows[seen].tolist(), cols[seen].tolist())) - hits
+    return free, hits
