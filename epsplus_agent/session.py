@@ -42,10 +42,15 @@ class Outputs:
     root: Path
 
     @classmethod
-    def create(cls, root: str | Path) -> "Outputs":
+    def create(cls, root: str | Path, fresh: bool = False) -> "Outputs":
+        """The output folder; ``fresh`` clears a previous run's files from it first."""
         root = Path(root)
         try:
             (root / "missions").mkdir(parents=True, exist_ok=True)
+            if fresh:
+                for old in [*(root / "missions").glob("*.plan"), *(root / "missions").glob("*.waypoints"),
+                            root / "mission.tlog", root / "events.jsonl", root / "vehicle.tlog"]:
+                    old.unlink(missing_ok=True)
         except OSError as exc:
             raise UserError(f"cannot create output directory {root}: {exc}") from None
         return cls(root)

@@ -24,10 +24,10 @@ class TlogWriter:
     """Appends timestamped frames; ``clock`` returns seconds (wall time by default, or sim time)."""
 
     def __init__(self, path: str | os.PathLike, *, clock: Callable[[], float] = time.time,
-                 flush_interval: float = 0.5):
+                 flush_interval: float = 0.5, append: bool = True):
         self.path = Path(path)
         try:
-            self._file = open(self.path, "ab", buffering=1 << 16)
+            self._file = open(self.path, "ab" if append else "wb", buffering=1 << 16)
         except OSError as exc:
             raise UserError(f"cannot write tlog {self.path}: {exc.strerror}") from None
         self._clock = clock
@@ -42,6 +42,10 @@ class TlogWriter:
         stamp = int((self._clock() if timestamp is None else timestamp) * 1e6) & ~3
         self._file.write(_STAMP.pack(stamp) + frame)
         self.frames += 1
+        self.maybe_flush()
+
+    def maybe_flush(self) -> None:
+        """Flush if the flush interval has passed (a crash then loses at most that much)."""
         if time.monotonic() - self._last_flush >= self._flush_interval:
             self.flush()
 

@@ -25,7 +25,7 @@ from .navigator import Navigator
 from .params import Params
 from .streams import STREAM_GROUPS, Streams
 from .telemetry import Telemetry
-from .tlog import TlogWriter
+from epsplus_agent.tlog import TlogWriter
 from .transport import Endpoint, InProcessPeer, Link, make_endpoint
 from .vehicle import DynamicsConfig, Goal, VehicleState, clip_motion, guide
 
@@ -152,7 +152,7 @@ class Emulator:
     async def start(self, connections: list[str] | None = None) -> list[str]:
         """Open the endpoints (default ``tcp:127.0.0.1:5760``) and, unless lock-step, start running."""
         if self.cfg.tlog:
-            self._tlog = TlogWriter(self.cfg.tlog, self.epoch0)
+            self._tlog = TlogWriter(self.cfg.tlog, append=False)
         try:
             for conn in connections if connections is not None else ["tcp:127.0.0.1:5760"]:
                 ep = make_endpoint(conn, self._attach)
@@ -258,7 +258,7 @@ class Emulator:
     def _write(self, ls: _LinkState, msg) -> None:
         frame = pack(ls.enc, msg)
         if self._tlog is not None:
-            self._tlog.write(self.sim_time, frame)
+            self._tlog.write(frame, self.epoch0 + self.sim_time)
         if not self.cfg.faults.active:
             ls.link.write(frame)
             return

@@ -81,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
     _positive("--charge-w", args.charge_w)
     cfg = _scenario_config(args)
     world = load_map(cfg.scenario.map.file, cfg.scenario.map.dock, cfg.scenario.map.cell_m)
-    out = Outputs.create(args.out)
+    out = Outputs.create(args.out, fresh=True)
     summary = asyncio.run(simulate(cfg, world, out, args.speedup, args.charge_w, quiet=args.quiet))
     print(f"covered {summary['covered_cells']}/{summary['reachable_free_cells']} reachable cells "
           f"({100 * summary['coverage_ratio']:.1f} %) in {summary['trips']} trips, "

@@ -1,0 +1,194 @@
+"""The agent against the emulator over real MAVLink on loopback TCP: whole missions, end to end."""
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from epsplus_agent.commands.simulate import EmulatorThread, simulate
+from epsplus_agent.config import parse_config
+from epsplus_agent.events import read_events
+from epsplus_agent.session import Outputs
+from epsplus_agent.world import load_map
+
+MAP = """\
+............
+............
+...##.......
+...##...#...
+........#...
+............
+............
+"""
+E0 = 70.0  # small enough that covering the 7 x 12 map takes several trips
+
+
+def scenario(tmp_path: Path, extra: str = "", e0: float = E0) -> tuple[Path, Path]:
+    mp = tmp_path / "area.txt"
+    mp.write_text(MAP)
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(f'[map]\nfile = "{mp.name}"\n[energy]\ncapacity = {e0}\n' + extra)
+    return mp, cfg
+
+
+def run_simulation(tmp_path: Path, speedup: float = 60.0, **emu) -> tuple[dict, Outputs]:
+    mp, cfg_path = scenario(tmp_path)
+    cfg = parse_config({"map": {"file": str(mp)}, "energy": {"capacity": E0}}, "test")
+    out = Outputs.create(tmp_path / "out", fresh=True)
+    summary = asyncio.run(simulate(cfg, load_map(mp), out, speedup, charge_w=400.0, emulator_options=emu))
+    return summary, out
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    return run_simulation(tmp_path_factory.mktemp("e2e"))
+
+
+def test_covers_everything_safely_and_ends_disarmed_on_the_dock(flown):
+    summary, _ = flown
+    assert summary["coverage_ratio"] == 1.0
+    assert summary["trips"] >= 2, "the small battery must force recharges"
+    assert summary["collisions"] == 0
+    assert not summary["ran_flat"]
+    assert summary["min_battery_pct"] > 0
+    assert summary["final_cell"] == summary["dock"]
+    assert summary["armed_at_end"] is False
+
+
+def test_tlog_reads_back_with_telemetry_rates_and_every_transfer(flown):
+    summary, out = flown
+    log = mavutil.mavlink_connection(str(out.tlog))
+    local, battery, counts_out, acks_in = [], 0, 0, 0
+    while (msg := log.recv_match()) is not None:
+        kind, src = msg.get_type(), msg.get_srcSystem()
+        if kind == "LOCAL_POSITION_NED" and src == 1:
+            local.append(msg.time_boot_ms / 1000.0)
+        elif kind == "BATTERY_STATUS" and src == 1:
+            battery += 1
+        elif kind == "MISSION_COUNT" and src != 1:
+            counts_out += 1
+        elif kind == "MISSION_ACK" and src == 1 and msg.type == mavutil.mavlink.MAV_MISSION_ACCEPTED:
+            acks_in += 1
+    sim_seconds = local[-1] - local[0]
+    assert sim_seconds > 60
+    assert len(local) / sim_seconds >= 4.0, "LOCAL_POSITION_NED at >= 4 Hz of simulated time"
+    assert battery / sim_seconds >= 1.0, "BATTERY_STATUS at >= 1 Hz"
+    assert counts_out >= summary["uploads"] and acks_in >= summary["uploads"]
+    assert len(list((out.root / "missions").glob("*.plan"))) == summary["uploads"]
+    assert len(list((out.root / "missions").glob("*.waypoints"))) == summary["uploads"]
+
+
+def test_event_log_explains_the_run(flown):
+    _, out = flown
+    kinds = [e["event"] for e in read_events(out.events)]
+    for needed in ("connected", "ready", "plan", "upload", "step", "retreat", "docked", "recharged", "finished"):
+        assert needed in kinds
+
+
+def test_plot_redraws_the_picture_from_the_tlog_alone(flown, tmp_path):
+    _, out = flown
+    png = tmp_path / "replayed.png"
+    done = subprocess.run([sys.executable, "-m", "epsplus_agent.cli", "plot", str(out.tlog), "--out", str(png)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert png.stat().st_size > 10_000
+
+
+def _cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "epsplus_agent.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_killed_agent_leaves_a_mission_that_brings_the_vehicle_home(tmp_path):
+    """SIGKILL the agent mid-leg: the fail-safe tail flies the vehicle to the dock by itself."""
+    from sim import BatteryConfig, EmulatorConfig
+
+    mp, cfg = scenario(tmp_path, e0=E0)
+    world = load_map(mp)
+    emu = EmulatorThread(EmulatorConfig(world=world, speedup=20.0,
+                                        battery=BatteryConfig.for_planner_units(E0, charge_w=400.0)))
+    endpoint = emu.start(["tcp:127.0.0.1:0"])[0]
+    agent = subprocess.Popen([sys.executable, "-m", "epsplus_agent.cli", "run", "--connect", endpoint,
+                              "--config", str(cfg), "--out", str(tmp_path / "run"), "--quiet"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while emu.emu.truth.distance_m < 6.0:  # well into the first coverage leg
+            assert agent.poll() is None, agent.communicate()[1]
+            assert time.monotonic() < deadline, "the agent never got the vehicle moving"
+            time.sleep(0.02)
+        os.kill(agent.pid, signal.SIGKILL)
+        agent.wait(10)
+        away = emu.emu.truth
+        assert away.cell != world.dock
+        deadline = time.monotonic() + 60
+        while not (emu.emu.truth.cell == world.dock and emu.emu.truth.speed < 0.05):
+            assert time.monotonic() < deadline, f"vehicle did not come home: {emu.emu.truth.cell}"
+            time.sleep(0.05)
+    finally:
+        if agent.poll() is None:
+            agent.kill()
+        truth = emu.stop()
+    assert truth.collisions == 0
+    assert not truth.ran_flat and truth.battery_pct > 5.0
+    events = list(read_events(tmp_path / "run" / "events.jsonl"))  # readable up to the kill
+    assert any(e["event"] == "upload" for e in events)
+    assert mavutil.mavlink_connection(str(tmp_path / "run" / "mission.tlog")).recv_match(type="HEARTBEAT")
+
+
+@pytest.mark.parametrize("connect, needle", [
+    ("bogus:127.0.0.1:1", "bogus"),
+    ("tcp:127.0.0.1:1", "cannot open tcp:127.0.0.1:1"),
+])
+def test_bad_connection_is_one_line_exit_2(tmp_path, connect, needle):
+    _mp, cfg = scenario(tmp_path)
+    done = _cli("run", "--connect", connect, "--config", str(cfg), "--out", str(tmp_path / "o"))
+    assert done.returncode == 2
+    assert needle in done.stderr and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+
+
+def test_no_heartbeat_is_one_line_and_logs_stay_readable(tmp_path):
+    _mp, cfg = scenario(tmp_path, '[link]\nheartbeat_timeout_s = 1.0\n')
+    done = _cli("run", "--connect", "udpin:127.0.0.1:0", "--config", str(cfg), "--out", str(tmp_path / "o"))
+    assert done.returncode == 2 and "no heartbeat" in done.stderr and "Traceback" not in done.stderr
+    mavutil.mavlink_connection(str(tmp_path / "o" / "mission.tlog")).recv_match()  # opens and parses
+
+
+def test_vehicle_refusing_the_mission_is_one_line(tmp_path):
+    from sim import EmulatorConfig
+    from sim.mission_server import MissionServerConfig
+
+    mp, cfg = scenario(tmp_path)
+    emu = EmulatorThread(EmulatorConfig(world=load_map(mp), speedup=20.0, mission=MissionServerConfig(capacity=3)))
+    endpoint = emu.start(["tcp:127.0.0.1:0"])[0]
+    try:
+        done = _cli("run", "--connect", endpoint, "--config", str(cfg), "--out", str(tmp_path / "o"), "--quiet")
+    finally:
+        emu.stop()
+    assert done.returncode == 2, done.stderr
+    assert "MAV_MISSION_NO_SPACE" in done.stderr and "Traceback" not in done.stderr
+    events = [e["event"] for e in read_events(tmp_path / "o" / "events.jsonl")]
+    assert "connected" in events
+
+
+@pytest.mark.parametrize("extra, needle", [
+    ("[agent]\nfull_pct = 140\n", "[agent] full_pct must be between"),
+    ("[agent]\nfulll_pct = 90\n", "unknown key 'fulll_pct' in [agent]"),
+    ("[vehicl]\ndepth_m = 2\n", "unknown section [vehicl]"),
+    ("[vehicle]\ndepth_m = \"deep\"\n", "[vehicle] depth_m must be a number"),
+    ("[link]\nsource_system = 255\n", "[link] source_system must be between 1 and 254"),
+])
+def test_bad_config_is_one_line_naming_the_key(tmp_path, extra, needle):
+    _mp, cfg = scenario(tmp_path, extra)
+    done = _cli("run", "--config", str(cfg), "--out", str(tmp_path / "o"))
+    assert done.returncode == 2
+    assert needle in done.stderr, done.stderr
+    assert done.stderr.count("\n") == 1
