@@ -13,11 +13,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import hashlib
+import logging
 import math
 import os
 import socket
 import time
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
@@ -30,6 +32,9 @@ if not os.environ.get("MAVLINK20"):
     os.environ["MAVLINK20"] = "1"
 mavutil.set_dialect("ardupilotmega")
 mavlink = mavutil.mavlink
+_log = logging.getLogger(__name__)
+
+from epsplus_agent.link.validate import invalid_reason  # noqa: E402  (after the dialect is set)
 
 GCS_SYSTEM_ID = 255
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -61,11 +66,18 @@ class LinkStats:
     sent: int = 0
     dropped_foreign: int = 0  # from a system id other than the vehicle's
     bad_frames: int = 0  # bad CRC, bad length, garbage between frames
+    bad_bytes: int = 0  # bytes those bad frames held (unlike their count, independent of read sizes)
     unknown_messages: int = 0  # well-formed frames with an id this dialect lacks
     signature_rejected: int = 0  # unsigned (when required) or wrongly signed
     invalid_fields: int = 0  # refused by a validator (NaN, out of range, ...)
     queue_overflows: int = 0  # a slow subscriber lost its oldest message
     vehicle_heartbeats: int = 0
+    # every drop above, by reason: "bad frame", "bad signature", "unknown message id",
+    # "foreign system", and each validator's reason (e.g. "LOCAL_POSITION_NED: non-finite x")
+    dropped_reasons: Counter = field(default_factory=Counter)
+
+    def drop(self, reason: str) -> None:
+        self.dropped_reasons[reason] += 1
 
 
 @dataclass(frozen=True)
@@ -236,7 +248,8 @@ class MavConnection:
 
     def __init__(self, master, spec: ConnSpec, *, source_system: int, source_component: int,
                  target_system: int, target_component: int, tlog, heartbeat_timeout: float,
-                 require_signing: bool, signing_store: SigningTimestampStore | None):
+                 require_signing: bool, signing_store: SigningTimestampStore | None,
+                 validate: bool = True):
         self._master = master
         self.spec = spec
         self.source_system = source_system
@@ -247,7 +260,8 @@ class MavConnection:
         self.heartbeat_timeout = heartbeat_timeout
         self.require_signing = require_signing
         self.stats = LinkStats()
-        self.validators: list[Validator] = []
+        # Default: the plausibility checks of link/validate.py (opt out with validate=False).
+        self.validators: list[Validator] = [invalid_reason] if validate else []
         self.last_heartbeat = None  # the vehicle's last HEARTBEAT message
         self._last_heartbeat_at: float | None = None
         self._subs: dict[str | None, list[asyncio.Queue]] = {}
@@ -268,7 +282,8 @@ class MavConnection:
                    target_component: int = 1, tlog=None, signing_key: bytes | str | os.PathLike | None = None,
                    require_signing: bool = False, signing_timestamp_file: str | os.PathLike | None = None,
                    heartbeat_timeout: float = 5.0, baud: int | None = None,
-                   manual_control: bool = False, heartbeat_rate: float = 1.0) -> "MavConnection":
+                   manual_control: bool = False, heartbeat_rate: float = 1.0,
+                   validate: bool = True) -> "MavConnection":
         """Open the link, start the reader and our 1 Hz heartbeat. Does not wait for the vehicle."""
         if not 1 <= source_system <= 254 or source_system == GCS_SYSTEM_ID:
             raise UserError(f"source system id {source_system} must be 1..254 (255 is the ground station's)")
@@ -283,7 +298,7 @@ class MavConnection:
         conn = cls(master, spec, source_system=source_system, source_component=source_component,
                    target_system=target_system, target_component=target_component, tlog=tlog,
                    heartbeat_timeout=heartbeat_timeout, require_signing=require_signing,
-                   signing_store=store)
+                   signing_store=store, validate=validate)
         if key is not None:
             conn._setup_signing(key)
         conn._start(heartbeat_rate)
@@ -500,6 +515,8 @@ class MavConnection:
             await asyncio.sleep(0.005)
 
     def _on_readable(self) -> None:
+        if self._closed:
+            return
         for _ in range(512):  # bounded so a flood cannot starve the loop
             try:
                 msg = self._master.recv_msg()
@@ -507,43 +524,69 @@ class MavConnection:
                 self._stream_lost(str(exc))
                 return
             except Exception:  # hostile input must never take the reader down
-                self.stats.bad_frames += 1
+                self._bad_frame()
                 continue
             if msg is None:
                 break
             try:
                 self._handle(msg)
             except Exception:
-                self.stats.bad_frames += 1
+                self._bad_frame()
+        else:
+            # The budget ran out with frames still parsed-but-unread in pymavlink's buffer; the
+            # descriptor will not wake us for those if the peer falls silent, so come back.
+            self._loop.call_soon(self._on_readable)
         self._check_stream_eof()
         self._watch_fd()
 
+    def _bad_frame(self) -> None:
+        self.stats.bad_frames += 1
+        self.stats.drop("bad frame")
+
     def _handle(self, msg) -> None:
         mtype = msg.get_type()
+        stats = self.stats
         if mtype == "BAD_DATA":
             if "signature" in str(getattr(msg, "reason", "")).lower():
-                self.stats.signature_rejected += 1
+                stats.signature_rejected += 1
+                stats.drop("bad signature")
             else:
-                self.stats.bad_frames += 1
+                self._bad_frame()
+                stats.bad_bytes += len(getattr(msg, "data", b""))
             return
         if self.tlog is not None:
             self.tlog.write(bytes(msg.get_msgbuf()))
         if mtype.startswith("UNKNOWN_"):
-            self.stats.unknown_messages += 1
+            stats.unknown_messages += 1
+            stats.drop("unknown message id")
             return
         if msg.get_srcSystem() != self.target_system:
-            self.stats.dropped_foreign += 1
+            stats.dropped_foreign += 1
+            stats.drop("foreign system")
             return
-        for validate in self.validators:
-            if validate(msg):
-                self.stats.invalid_fields += 1
-                return
-        self.stats.received += 1
+        reason = self._invalid_reason(msg)
+        if reason:
+            stats.invalid_fields += 1
+            stats.drop(str(reason))
+            _log.debug("dropped %s from %d/%d: %s", mtype, msg.get_srcSystem(), msg.get_srcComponent(), reason)
+            return
+        stats.received += 1
         if mtype == "HEARTBEAT" and self._is_vehicle_heartbeat(msg):
             self.last_heartbeat = msg
             self._last_heartbeat_at = time.monotonic()
-            self.stats.vehicle_heartbeats += 1
+            stats.vehicle_heartbeats += 1
         self._deliver(mtype, msg)
+
+    def _invalid_reason(self, msg) -> str | None:
+        """The first validator's reason to drop ``msg``; a validator that fails refuses it too."""
+        for validate in self.validators:
+            try:
+                reason = validate(msg)
+            except Exception:  # a message so odd that a check cannot read it is not trusted
+                return f"{msg.get_type()}: unreadable fields"
+            if reason:
+                return reason
+        return None
 
     def _deliver(self, mtype: str, msg) -> None:
         for key in (mtype, None):

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from typing import Callable
 
-from epsplus_agent.link.connection import mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # the connection's dialect; no import cycle
 
 UINT16_MAX = 65535
 MAX_LOCAL_M = 100_000.0  # a local frame is centred on the dock; 100 km away is not a position
