@@ -32,7 +32,7 @@ from .clearance import clearance, safe_route
 from .geometry import Cell, GeoFrame, GridFrame, cell_centre
 from .link.connection import MavConnection
 from .link.mission_protocol import MissionClient
-from .mission import Mission, MissionSpec, Waypoint, build_mission
+from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, build_mission
 from .planner.epsplus import EpsilonStarPlus, Step
 from .sonar import Observation, VirtualSonar, readings_to_cells
 from .telemetry import Pose, RangeReading, Telemetry
@@ -60,11 +60,7 @@ STREAMS_HZ = {
 
 @dataclass(frozen=True)
 class AgentOptions:
-    """Knobs of the agent loop (the planner and vehicle settings live elsewhere)."""
-
-    depth_m: float = 2.0
-    coverage_speed: float = 0.5
-    transit_speed: float = 1.0
+    """Knobs of the agent loop (the ``[agent]`` config section)."""
     max_leg_steps: int = 40          # how far ahead one mission plans
     extend_after_steps: int = 2      # re-upload when the plan grew by this many steps
     reach_m: float = 0.45            # a planned cell counts as visited within this distance
@@ -110,6 +106,7 @@ class Agent:
         events: EventLog,
         energy: EnergyEstimator,
         virtual_sonar: VirtualSonar | None = None,
+        vehicle: VehicleOptions = VehicleOptions(),
         on_progress: Callable[["Agent"], None] | None = None,
         on_upload: Callable[[Mission], None] | None = None,
     ) -> None:
@@ -118,6 +115,7 @@ class Agent:
         self.planner = planner
         self.frame = frame
         self.opts = options
+        self.vehicle = vehicle
         self.events = events
         self.energy = energy
         self.virtual_sonar = virtual_sonar
@@ -496,8 +494,7 @@ class Agent:
         command or takes the new one, and whether it reaches that waypoint during the upload
         or after, it goes on along the plan. No MISSION_SET_CURRENT is sent: it would race.
         """
-        spec = MissionSpec(self.frame, self._geo(), self.opts.depth_m, self.opts.coverage_speed,
-                           self.opts.transit_speed)
+        spec = MissionSpec(self.frame, self._geo(), self.vehicle)
         if join is None:
             start = self.planner.position
             points = [Waypoint(s.cell, s.segment) for s in leg]
@@ -532,7 +529,7 @@ class Agent:
 
     async def _command_speed(self, segment: str) -> None:
         """Set the leg's speed now: a DO_CHANGE_SPEED item before the current one is skipped."""
-        speed = self.opts.coverage_speed if segment == "coverage" else self.opts.transit_speed
+        speed = self.vehicle.speed_for(segment)
         if speed != self._speed:
             await self.link.command_long(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, speed, -1, 0, 0, 0, 0)
             self._speed = speed

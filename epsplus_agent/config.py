@@ -3,7 +3,7 @@
 One TOML file configures a run. :mod:`scenario` reads ``[map] [energy] [sensor] [planner]``;
 this module reads the sections that only a flying agent needs::
 
-    [vehicle]  depth_m, coverage_speed, transit_speed, dock_lat, dock_lon
+    [vehicle]  depth_m, coverage_speed, transit_speed (the vehicle starts on the dock)
     [link]     connect, source_system, heartbeat_timeout_s, signing_key_file,
                require_signing, manual_control
     [agent]    full_pct, max_leg_steps, reach_m, charge_timeout_s, state_file, ...
@@ -18,18 +18,9 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from .agent import AgentOptions
+from .agent import AgentOptions, VehicleOptions
 from .errors import UserError
 from .scenario import Scenario, load_scenario, parse_scenario
-
-
-@dataclass(frozen=True)
-class VehicleSection:
-    depth_m: float = 2.0
-    coverage_speed: float = 0.5
-    transit_speed: float = 1.0
-    dock_lat: float | None = None  # default: where the vehicle is when the agent starts
-    dock_lon: float | None = None
 
 
 @dataclass(frozen=True)
@@ -46,16 +37,15 @@ class LinkSection:
 @dataclass(frozen=True)
 class Config:
     scenario: Scenario
-    vehicle: VehicleSection = field(default_factory=VehicleSection)
+    vehicle: VehicleOptions = field(default_factory=VehicleOptions)
     link: LinkSection = field(default_factory=LinkSection)
     agent: AgentOptions = field(default_factory=AgentOptions)
 
 
-_OWN = {"vehicle": VehicleSection, "link": LinkSection, "agent": AgentOptions}
+_OWN = {"vehicle": VehicleOptions, "link": LinkSection, "agent": AgentOptions}
 _RANGES: dict[tuple[str, str], tuple[float, float]] = {
     ("vehicle", "depth_m"): (0.0, 1e4), ("vehicle", "coverage_speed"): (0.01, 10.0),
-    ("vehicle", "transit_speed"): (0.01, 10.0), ("vehicle", "dock_lat"): (-90.0, 90.0),
-    ("vehicle", "dock_lon"): (-180.0, 180.0), ("link", "source_system"): (1, 254),
+    ("vehicle", "transit_speed"): (0.01, 10.0), ("link", "source_system"): (1, 254),
     ("link", "target_system"): (1, 255), ("link", "heartbeat_timeout_s"): (0.1, 600.0),
     ("agent", "full_pct"): (1.0, 100.0), ("agent", "reserve_pct"): (0.0, 50.0), ("agent", "max_leg_steps"): (1, 10_000),
     ("agent", "extend_after_steps"): (1, 10_000), ("agent", "reach_m"): (0.01, 10.0),
@@ -105,11 +95,7 @@ def parse_config(data: dict, where: str = "config", scenario: Scenario | None = 
             known = ", ".join(sorted(["map", "energy", "sensor", "planner", *_OWN]))
             raise UserError(f"{where}: unknown section [{name}] (known: {known})")
         parts[name] = _section(where, name, body, _OWN[name])
-    cfg = Config(scenario, **parts)
-    v = cfg.vehicle
-    if (v.dock_lat is None) != (v.dock_lon is None):
-        raise UserError(f"{where}: [vehicle] dock_lat and dock_lon go together, got only one")
-    return cfg
+    return Config(scenario, **parts)
 
 
 def load_config(path: str | Path) -> Config:

@@ -23,7 +23,6 @@ from .geometry import Cell, GeoFrame, GridFrame
 from .link.mission_protocol import MissionItem
 
 COVERAGE = "coverage"
-TRANSIT = ("advance", "retreat")
 
 
 @dataclass(frozen=True)
@@ -36,17 +35,24 @@ class Waypoint:
 
 
 @dataclass(frozen=True)
+class VehicleOptions:
+    """How the vehicle flies the plan (the ``[vehicle]`` config section)."""
+
+    depth_m: float = 2.0
+    coverage_speed: float = 0.5  # m/s: slow, so the task sensor covers each cell
+    transit_speed: float = 1.0   # m/s: advances, retreats and the fail-safe tail
+
+    def speed_for(self, segment: str) -> float:
+        return self.coverage_speed if segment == COVERAGE else self.transit_speed
+
+
+@dataclass(frozen=True)
 class MissionSpec:
     """How the local plan maps onto the vehicle: frames, depth and speeds."""
 
     grid: GridFrame
     geo: GeoFrame
-    depth_m: float = 2.0
-    coverage_speed: float = 0.5
-    transit_speed: float = 1.0
-
-    def speed_for(self, segment: str) -> float:
-        return self.coverage_speed if segment == COVERAGE else self.transit_speed
+    vehicle: VehicleOptions = VehicleOptions()
 
 
 def merge_collinear(points: Sequence[Waypoint]) -> list[Waypoint]:
@@ -97,13 +103,13 @@ def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Way
     """
     points = merge_collinear(list(leg)) + merge_collinear(list(tail))
     items = [_home_item(spec)]
-    first_speed = spec.speed_for(points[0].segment) if points else spec.transit_speed
+    first_speed = spec.vehicle.speed_for(points[0].segment if points else "retreat")
     while len(items) < max(first_seq, 2) - 1:
         items.append(_speed_item(len(items), first_speed))
     waypoints: dict[int, Waypoint] = {}
     speed = None
     for p in points:
-        wanted = spec.speed_for(p.segment)
+        wanted = spec.vehicle.speed_for(p.segment)
         if wanted != speed:
             items.append(_speed_item(len(items), wanted))
             speed = wanted
@@ -125,7 +131,7 @@ def _speed_item(seq: int, speed: float) -> MissionItem:
 
 def _waypoint_item(spec: MissionSpec, seq: int, cell: Cell) -> MissionItem:
     lat, lon = spec.geo.to_global(*spec.grid.cell_to_local(cell))
-    return _item(seq, mavlink.MAV_CMD_NAV_WAYPOINT, x=_e7(lat), y=_e7(lon), z=-abs(spec.depth_m),
+    return _item(seq, mavlink.MAV_CMD_NAV_WAYPOINT, x=_e7(lat), y=_e7(lon), z=-abs(spec.vehicle.depth_m),
                  frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 

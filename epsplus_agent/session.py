@@ -118,7 +118,7 @@ async def fly(cfg: Config, conn_str: str, out: Outputs, world: GridMap, *, virtu
         planner = make_planner(cfg, world.shape, world.dock)
         sonar = VirtualSonar(world, cfg.scenario.sensor.range_m, cfg.scenario.sensor.beams) if virtual_sonar else None
         agent = Agent(link, planner, GridFrame(world.dock, world.cell_m), cfg.agent, events,
-                      EnergyEstimator(cfg.scenario.energy, full_pct=cfg.agent.full_pct), sonar,
+                      EnergyEstimator(cfg.scenario.energy, full_pct=cfg.agent.full_pct), sonar, cfg.vehicle,
                       on_progress=progress, on_upload=MissionArchive(out.root / "missions"))
         try:
             stats = await agent.run()
