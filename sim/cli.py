@@ -65,6 +65,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loss", type=float, default=0.0, help="frame loss probability, each direction")
     p.add_argument("--latency-ms", type=float, default=0.0, help="one-way latency in simulated ms")
     p.add_argument("--seed", type=int, default=0, help="random seed for faults")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key: a file with 32 raw bytes or 64 hex digits (or the hex digits, "
+                        "or a passphrase hashed with SHA-256 as MAVProxy's 'signing setup'); every frame sent is signed")
+    p.add_argument("--require-signing", action="store_true",
+                   help="refuse unsigned frames (commands, mode changes, mission items); needs --signing-key")
     return p
 
 
@@ -89,6 +94,14 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
     if not 0.0 <= args.loss <= 1.0:
         raise UserError(f"--loss must be a probability in [0, 1], got {args.loss}")
     from .mission_server import MissionServerConfig
+
+    if args.require_signing and not args.signing_key:
+        raise UserError("--require-signing needs --signing-key FILE")
+    if args.signing_key:
+        from epsplus_agent.link.connection import load_signing_key
+
+        extra["signing_key"] = load_signing_key(args.signing_key)
+        extra["require_signing"] = args.require_signing
 
     return EmulatorConfig(
         world=world, depth_m=args.depth, water_depth_m=args.water_depth, sonar_range_m=args.sonar_range,

@@ -23,6 +23,7 @@ from .mavlink import SYSID, decoder, encoder, mav, message_name, pack
 from .mission_server import MissionItem, MissionServer, MissionServerConfig
 from .navigator import Navigator
 from .params import Params
+from .signing import SigningStats, sign_link
 from .streams import STREAM_GROUPS, Streams
 from .telemetry import Telemetry
 from epsplus_agent.tlog import TlogWriter
@@ -59,6 +60,14 @@ class EmulatorConfig:
     mission: MissionServerConfig = field(default_factory=MissionServerConfig)
     tlog: str | None = None
     path_sample_s: float = 1.0
+    signing_key: bytes | None = None  # 32 bytes: sign every frame sent, verify every frame heard
+    require_signing: bool = False  # refuse unsigned frames (needs signing_key)
+
+    def __post_init__(self) -> None:
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ValueError(f"signing_key must be 32 bytes, got {len(self.signing_key)}")
+        if self.require_signing and self.signing_key is None:
+            raise ValueError("require_signing needs a signing_key")
 
 
 @dataclass(frozen=True)
@@ -147,6 +156,7 @@ class Emulator:
         self._tlog: TlogWriter | None = None
         self._built: dict[str, list] = {}
         self.steps = 0
+        self.signing_stats = SigningStats()
 
     # ================================================================== lifecycle
     async def start(self, connections: list[str] | None = None) -> list[str]:
@@ -224,6 +234,9 @@ class Emulator:
         fin, fout = link_faults(self.cfg.faults, self._link_count)
         ls = _LinkState(link, self._link_count, decoder(), encoder(),
                         Streams.defaults(self.sim_time), fin, fout)
+        if self.cfg.signing_key is not None:
+            sign_link(ls.enc, ls.dec, self.cfg.signing_key, self.cfg.require_signing, self.signing_stats,
+                      self._link_count)
         self._link_count += 1
         self._links[link] = ls
         link.on_data = self._on_bytes
