@@ -61,6 +61,7 @@ STREAMS_HZ = {
 @dataclass(frozen=True)
 class AgentOptions:
     """Knobs of the agent loop (the ``[agent]`` config section)."""
+
     max_leg_steps: int = 40          # how far ahead one mission plans
     extend_after_steps: int = 2      # re-upload when the plan grew by this many steps
     reach_m: float = 0.45            # a planned cell counts as visited within this distance
