@@ -1,0 +1,122 @@
+"""Mission transfers through the emulator's own link faults (sim.FaultConfig), checked item by item.
+
+Time scaling, stated plainly: the emulator runs in real-time mode at SPEEDUP x. Every vehicle-side
+time is simulated — its 1 s re-request and 8 s cancel, the 0-200 ms jitter — so on the wall clock
+they are divided by SPEEDUP. The client's MissionTiming (250 ms item, 1.5 s step) is divided by the
+same factor, so every ratio between timeouts, re-requests and jitter is the real protocol's; only
+the wall-clock duration shrinks. The event loop's own latency (~1 ms) does *not* scale, so the
+link is, if anything, slower relative to the timeouts than the real one. Telemetry streams are
+switched off (REQUEST_DATA_STREAM, as a GCS can) so the sped-up vehicle does not flood the CPU;
+heartbeats stay on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import random
+
+import pytest
+
+import sim
+from epsplus_agent.link import MavConnection, MissionClient, MissionError, MissionItem, MissionTiming, mavlink
+from epsplus_agent.world import map_from_text
+
+SPEEDUP = 40.0
+TIMING = MissionTiming().scaled(1.0 / SPEEDUP)
+MAP = "......\n......\n......\n"
+RESULTS: dict[float, list[int]] = {}
+
+
+def random_mission(cfg, n: int, rng: random.Random) -> list[MissionItem]:
+    lat0, lon0 = round(cfg.home_lat * 1e7), round(cfg.home_lon * 1e7)
+    items = [MissionItem(0, 0, mavlink.MAV_CMD_NAV_WAYPOINT, x=lat0, y=lon0)]
+    for seq in range(1, n):
+        items.append(MissionItem(seq, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT,
+                                 param1=float(rng.randrange(3)), x=lat0 + rng.randrange(-400, 400),
+                                 y=lon0 + rng.randrange(-400, 400), z=-round(rng.uniform(1, 5), 2)))
+    return items
+
+
+def faults(loss: float, seed: int, **kw) -> sim.FaultConfig:
+    return sim.FaultConfig(loss_in=loss, loss_out=loss, duplicate=0.05, reorder=0.05, jitter_ms=200.0,
+                           seed=seed, **kw)
+
+
+async def _quiet(conn: MavConnection) -> None:
+    for _ in range(5):  # telemetry off; repeated because the request itself may be lost
+        conn.send(conn.mav.request_data_stream_encode(1, 1, 0, 0, 0))
+        await asyncio.sleep(0.01)
+
+
+def _stored_as_sent(emu: sim.Emulator, items: list[MissionItem]) -> bool:
+    """The vehicle's stored mission (home excluded) is exactly the one sent."""
+    stored = emu.truth.mission_items
+    return len(stored) == len(items) - 1 and all(
+        (s.seq, s.frame, s.command, s.x, s.y, round(s.z, 2), s.param1)
+        == (i.seq, i.frame, i.command, i.x, i.y, i.z, i.param1) for s, i in zip(stored, items[1:]))
+
+
+async def _link_rounds(loss: float, seed: int, rounds: int) -> tuple[int, int]:
+    """One emulator + agent: `rounds` x (upload, download), each checked against the original."""
+    emu = sim.Emulator(sim.EmulatorConfig(world=map_from_text(MAP, dock=(1, 0)), speedup=SPEEDUP,
+                                          faults=faults(loss, seed)))
+    [ep] = await emu.start(["tcp:127.0.0.1:0"])
+    conn = await MavConnection.open(ep)
+    rng = random.Random(seed)
+    tried = good = 0
+    try:
+        await conn.wait_heartbeat(5)
+        await _quiet(conn)
+        client = MissionClient(conn, timing=TIMING)
+        for _ in range(rounds):
+            items = random_mission(emu.cfg, 100, rng)
+            tried += 2
+            try:
+                await client.upload(items)  # itself verified by a read-back
+                good += _stored_as_sent(emu, items)
+                got = await client.download()
+                good += got[1:] == items[1:] and len(got) == len(items)
+            except MissionError as exc:
+                print(f"loss {loss:.0%} seed {seed}: {exc}")
+    finally:
+        await conn.close()
+        await emu.stop()
+    return tried, good
+
+
+@pytest.mark.parametrize("loss, links, rounds", [(0.1, 2, 2), (0.3, 5, 5)])
+async def test_100_item_transfers_survive_loss_duplicates_reordering_and_jitter(loss, links, rounds):
+    results = await asyncio.gather(*(_link_rounds(loss, 100 * int(loss * 100) + s, rounds) for s in range(links)))
+    tried, good = sum(r[0] for r in results), sum(r[1] for r in results)
+    RESULTS[loss] = [tried, good]
+    print(f"\nlossy: {loss:.0%} loss each way + 5 % duplicates + 5 % reordered + 0-200 ms jitter: "
+          f"{good}/{tried} transfers of 100 items verified")
+    assert good == tried
+    assert tried >= (50 if loss >= 0.3 else 8)
+
+
+async def test_a_link_cut_mid_upload_is_a_clear_error_and_no_half_mission_is_believed():
+    """Each item exchange takes 2 x 50 ms (simulated); the link dies during the upload, for good."""
+    cut_at = 6.0
+    emu = sim.Emulator(sim.EmulatorConfig(world=map_from_text(MAP, dock=(1, 0)), speedup=SPEEDUP,
+                                          faults=sim.FaultConfig(latency_ms=50.0, outages=((cut_at, 1e9),))))
+    [ep] = await emu.start(["tcp:127.0.0.1:0"])
+    conn = await MavConnection.open(ep, heartbeat_timeout=5.0 / SPEEDUP)
+    try:
+        await conn.wait_heartbeat(5)
+        client = MissionClient(conn, timing=TIMING)
+        first = random_mission(emu.cfg, 10, random.Random(1))
+        await client.upload(first)
+        while emu.sim_time < cut_at - 2.0:
+            await asyncio.sleep(0.001)
+        second = random_mission(emu.cfg, 100, random.Random(2))
+        assert emu.sim_time < cut_at - 0.5  # 100 items need >= 10 s: the cut comes mid-transfer
+        with pytest.raises(MissionError, match="mission upload|no heartbeat") as err:
+            await client.upload(second)
+        print(f"\nlossy: cut mid-upload -> MissionError: {err.value}")
+        assert client.stats.uploads == 1  # only the first one was ever reported good
+        await asyncio.sleep(10.0 / SPEEDUP)  # past the vehicle's 8 s cancel
+        assert _stored_as_sent(emu, first)  # the vehicle still holds the whole previous mission
+    finally:
+        await conn.close()
+        await emu.stop()
