@@ -98,8 +98,12 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
     if args.require_signing and not args.signing_key:
         raise UserError("--require-signing needs --signing-key FILE")
     if args.signing_key:
+        import os
+
         from epsplus_agent.link.connection import load_signing_key
 
+        if os.sep in args.signing_key and not os.path.isfile(args.signing_key):
+            raise UserError(f"--signing-key {args.signing_key}: no such file")  # not a passphrase typo
         extra["signing_key"] = load_signing_key(args.signing_key)
         extra["require_signing"] = args.require_signing
 
