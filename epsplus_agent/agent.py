@@ -40,20 +40,23 @@ from .telemetry import Pose, RangeReading, Telemetry
 AUTO, GUIDED = 3, 4  # ArduSub custom mode numbers (pymavlink mode_mapping_sub)
 
 # What the agent asks the vehicle for (Hz). LOCAL_POSITION_NED must be asked for on ArduSub;
-# the others are turned down from ArduSub's defaults so a sped-up simulation stays cheap.
+# the rest is turned down from ArduSub's defaults to what the agent uses: decoding is most of its
+# work, and a sped-up simulation multiplies every rate. A vehicle without OBSTACLE_DISTANCE can be
+# given DISTANCE_SENSOR by raising its rate here; the readers take both.
 STREAMS_HZ = {
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 2.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 5.0,
-    mavlink.MAVLINK_MSG_ID_VFR_HUD: 1.0,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 2.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 4.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 2.0,
     mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: 2.5,
-    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 0.5,
-    mavlink.MAVLINK_MSG_ID_RANGEFINDER: 0.5,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 0.5,
-    mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 0.5,
-    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 2.0,
-    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0,   # 0 = stop: intervals are per link, the GCS keeps its own
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1.0,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 0.2,
+    mavlink.MAVLINK_MSG_ID_RANGEFINDER: 0.2,
+    # 0 = stop. Intervals are per link on ArduPilot: the ground station keeps its own streams.
+    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 0.0,   # the sweep comes as OBSTACLE_DISTANCE
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.0,
+    mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 0.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 0.0,
 }
 
@@ -176,6 +179,7 @@ class Agent:
     async def _sense_now(self) -> None:
         """Wait for a full sonar sweep at the current pose (the first decision needs one)."""
         self._swept = False
+        self._swept_at = None  # take the next sweep even if the vehicle has not moved
         await self._wait_for(lambda: self._swept, 30.0, "no sonar reading from the vehicle")
 
     # -- reading ----------------------------------------------------------------------------

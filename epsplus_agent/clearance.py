@@ -37,10 +37,28 @@ def clearance(blocked: np.ndarray, a: tuple[float, float], b: tuple[float, float
     if rr.size == 0:
         return limit
     bx0, by0 = (cc + c0).astype(float), (rr + r0).astype(float)
+    if _crosses_any(a, b, bx0, by0):
+        return 0.0
+    # Not crossing: the nearest points are an endpoint against a box, or a box corner against
+    # the segment.
     d = np.minimum(_point_box(a, bx0, by0), _point_box(b, bx0, by0))
     for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
         d = np.minimum(d, _point_segment(bx0 + dx, by0 + dy, a, b))
     return float(min(d.min(), limit))
+
+
+def _crosses_any(a, b, bx0, by0) -> bool:
+    """Does segment a->b meet any of the unit boxes (Liang-Barsky slab test, all boxes at once)?"""
+    lo, hi = np.zeros_like(bx0), np.ones_like(bx0)
+    for p, v, q0 in ((a[0], b[0] - a[0], bx0), (a[1], b[1] - a[1], by0)):
+        if v == 0.0:
+            outside = (p < q0) | (p > q0 + 1)
+            lo = np.where(outside, np.inf, lo)
+            continue
+        t1, t2 = (q0 - p) / v, (q0 + 1 - p) / v
+        lo = np.maximum(lo, np.minimum(t1, t2))
+        hi = np.minimum(hi, np.maximum(t1, t2))
+    return bool((lo <= hi).any())
 
 
 def _point_box(p, bx0, by0):

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from epsplus_agent.commands.simulate import EmulatorThread, simulate
+from epsplus_agent.commands.simulate import simulate
 from epsplus_agent.config import parse_config
 from epsplus_agent.events import read_events
 from epsplus_agent.session import Outputs
@@ -110,10 +110,11 @@ def _cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
 def test_killed_agent_leaves_a_mission_that_brings_the_vehicle_home(tmp_path):
     """SIGKILL the agent mid-leg: the fail-safe tail flies the vehicle to the dock by itself."""
     from sim import BatteryConfig, EmulatorConfig
+    from sim.process import EmulatorProcess
 
     mp, cfg = scenario(tmp_path, e0=E0)
     world = load_map(mp)
-    emu = EmulatorThread(EmulatorConfig(world=world, speedup=20.0,
+    emu = EmulatorProcess(EmulatorConfig(world=world, speedup=20.0,
                                         battery=BatteryConfig.for_planner_units(E0, charge_w=400.0)))
     endpoint = emu.start(["tcp:127.0.0.1:0"])[0]
     agent = subprocess.Popen([sys.executable, "-m", "epsplus_agent.cli", "run", "--connect", endpoint,
@@ -121,17 +122,17 @@ def test_killed_agent_leaves_a_mission_that_brings_the_vehicle_home(tmp_path):
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
-        while emu.emu.truth.distance_m < 6.0:  # well into the first coverage leg
+        while emu.truth().distance_m < 6.0:  # well into the first coverage leg
             assert agent.poll() is None, agent.communicate()[1]
             assert time.monotonic() < deadline, "the agent never got the vehicle moving"
             time.sleep(0.02)
         os.kill(agent.pid, signal.SIGKILL)
         agent.wait(10)
-        away = emu.emu.truth
+        away = emu.truth()
         assert away.cell != world.dock
         deadline = time.monotonic() + 60
-        while not (emu.emu.truth.cell == world.dock and emu.emu.truth.speed < 0.05):
-            assert time.monotonic() < deadline, f"vehicle did not come home: {emu.emu.truth.cell}"
+        while not ((now := emu.truth()).cell == world.dock and now.speed < 0.05):
+            assert time.monotonic() < deadline, f"vehicle did not come home: {now.cell}"
             time.sleep(0.05)
     finally:
         if agent.poll() is None:
@@ -165,9 +166,10 @@ def test_no_heartbeat_is_one_line_and_logs_stay_readable(tmp_path):
 def test_vehicle_refusing_the_mission_is_one_line(tmp_path):
     from sim import EmulatorConfig
     from sim.mission_server import MissionServerConfig
+    from sim.process import EmulatorProcess
 
     mp, cfg = scenario(tmp_path)
-    emu = EmulatorThread(EmulatorConfig(world=load_map(mp), speedup=20.0, mission=MissionServerConfig(capacity=3)))
+    emu = EmulatorProcess(EmulatorConfig(world=load_map(mp), speedup=20.0, mission=MissionServerConfig(capacity=3)))
     endpoint = emu.start(["tcp:127.0.0.1:0"])[0]
     try:
         done = _cli("run", "--connect", endpoint, "--config", str(cfg), "--out", str(tmp_path / "o"), "--quiet")

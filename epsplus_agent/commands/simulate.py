@@ -5,7 +5,6 @@ import argparse
 import asyncio
 import math
 import sys
-import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -24,8 +23,8 @@ def register(sub) -> None:
     p = sub.add_parser(
         "simulate", help="fly a full coverage mission on the embedded ArduSub emulator",
         description=(
-            "Start the vehicle emulator in this process and the agent against it over real MAVLink "
-            "on loopback TCP, fly the whole coverage (retreats, recharges, advances) and write "
+            "Start the vehicle emulator (in a child process, on its own core, as SITL runs) and the "
+            "agent against it over real MAVLink on loopback TCP, fly the whole coverage (retreats, recharges, advances) and write "
             "DIR/mission.tlog, events.jsonl, missions/, summary.json and trajectory.png. "
             "With no --map and no --config it runs the paper scenario (configs/paper.toml)."),
         epilog=(
@@ -91,59 +90,6 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-class EmulatorThread:
-    """The emulator on its own thread and event loop.
-
-    The agent plans on its event loop; if the emulator shared that loop, every planning burst
-    would freeze the vehicle's clock and then make it jump, and the vehicle's mission-protocol
-    timers (which run on simulated time, as SITL's do) would fire in bursts. On its own thread
-    the vehicle keeps time like a real one, and the two talk only over the loopback socket.
-    """
-
-    def __init__(self, cfg) -> None:
-        from sim import Emulator  # the emulator is only needed here
-
-        self.emu = Emulator(cfg)
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._ready = threading.Event()
-        self._stop: asyncio.Event | None = None
-        self._error: BaseException | None = None
-        self.endpoints: list[str] = []
-        self._thread = threading.Thread(target=self._main, name="emulator", daemon=True)
-
-    def start(self, connections: list[str]) -> list[str]:
-        self._connections = connections
-        self._thread.start()
-        self._ready.wait(30)
-        if self._error is not None:
-            raise self._error
-        return self.endpoints
-
-    def _main(self) -> None:
-        asyncio.run(self._serve())
-
-    async def _serve(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
-        try:
-            self.endpoints = await self.emu.start(self._connections)
-        except BaseException as exc:  # reported to the starting thread
-            self._error = exc
-            self._ready.set()
-            return
-        self._ready.set()
-        await self._stop.wait()
-        await self.emu.stop()
-
-    def stop(self):
-        """Stop the emulator; returns its final ground truth."""
-        truth = self.emu.truth
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(10)
-        return truth
-
-
 def _wall_clock_protocol(speedup: float):
     """Mission-protocol timers of 1 s / 8 s of *wall* time, whatever the speed-up.
 
@@ -159,18 +105,16 @@ async def simulate(cfg: Config, world: GridMap, out: Outputs, speedup: float, ch
                    quiet: bool = True, emulator_options: dict | None = None) -> dict:
     """Run the whole mission; returns the summary (also written to ``out``)."""
     from sim import BatteryConfig, EmulatorConfig
+    from sim.process import EmulatorProcess
 
     energy = cfg.scenario.energy
     battery = BatteryConfig.for_planner_units(energy.capacity, cfg.vehicle.coverage_speed,
                                               energy.coverage_per_m, charge_w=charge_w)
-    emu = EmulatorThread(EmulatorConfig(world=world, speedup=speedup, depth_m=cfg.vehicle.depth_m,
+    emu = EmulatorProcess(EmulatorConfig(world=world, speedup=speedup, depth_m=cfg.vehicle.depth_m,
                                         sonar_range_m=cfg.scenario.sensor.range_m, battery=battery,
                                         tlog=str(out.root / "vehicle.tlog"),
                                         mission=_wall_clock_protocol(speedup), **(emulator_options or {})))
     endpoints = emu.start(["tcp:127.0.0.1:0"])
-    # Two threads share one interpreter lock: hand it over often, so a MAVLink round trip
-    # between agent and vehicle costs a fraction of a millisecond rather than a 5 ms slice.
-    sys.setswitchinterval(0.0005)
     progress = None if quiet else Progress(int(world.reachable_from_dock().sum()), sys.stderr)
     t0 = time.monotonic()
     try:
