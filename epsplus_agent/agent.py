@@ -69,14 +69,15 @@ class AgentOptions:
     extend_after_steps: int = 2      # re-upload when the plan grew by this many steps
     reach_m: float = 0.45            # a planned cell counts as visited within this distance
     full_pct: float = 99.0           # recharge until the battery reads this much
-    reserve_pct: float = 5.0         # never plan to use the last this-many % of E0
+    reserve_pct: float = 10.0        # never plan to use the last this-many % of E0
     sonar_tolerance_m: float = 0.05
     resweep_m: float = 0.3           # use a new sonar sweep once the vehicle has moved this far
     clearance_m: float = 0.3         # keep flown legs this far from obstacles and unknown cells
     max_padding: int = 40            # highest item number a mission's first waypoint may take
     ready_timeout_s: float = 120.0   # wait this long for a position estimate
     charge_timeout_s: float = 7200.0  # vehicle seconds to wait at the dock for a full battery
-    stall_timeout_s: float = 120.0   # vehicle seconds without progress before we call it stuck
+    stall_timeout_s: float = 120.0   # vehicle seconds without progress before re-synchronising
+    max_recoveries: int = 5          # re-synchronisations before the run is given up
 
 
 @dataclass
@@ -87,6 +88,7 @@ class RunStats:
     advances: int = 0
     steps: int = 0
     tail_entries: int = 0
+    recoveries: int = 0
     wall_s: float = 0.0
     coverage_m: float = 0.0
     travel_m: float = 0.0
@@ -139,6 +141,7 @@ class Agent:
         self._last_pct: float | None = None
         self._odo_at_commit = 0.0
         self._speed: float | None = None
+        self._plan_ms = 0.0
         self._swept = False
         self._unplaced: deque[list[RangeReading]] = deque(maxlen=50)
         self._swept_at: tuple[float, float, float] | None = None
@@ -307,7 +310,14 @@ class Agent:
                 await self._replan()
             elif self._vehicle_time() - last_progress > self.opts.stall_timeout_s:
                 self.events.emit("stalled", **self._situation())
-                raise AgentError(f"the vehicle made no progress for {self.opts.stall_timeout_s:.0f} s")
+                if self.stats.recoveries >= self.opts.max_recoveries:
+                    raise AgentError(f"the vehicle made no progress for {self.opts.stall_timeout_s:.0f} s "
+                                     f"({self.stats.recoveries} recoveries already)")
+                # the vehicle and the plan have drifted apart (it flew on while an upload was under
+                # way, or took the fail-safe tail): stop it and fly from where it is to the plan
+                self.stats.recoveries += 1
+                last_progress = self._vehicle_time()
+                await self._replan(force=True)
 
     def _commit_reached(self) -> bool:
         """Commit every planned step up to the furthest one the vehicle is now at; True if any.
@@ -437,7 +447,9 @@ class Agent:
 
     def _plan_from_here(self) -> tuple[list[Step], list[EpsilonStarPlus]]:
         """Look ahead, committing zero-length steps (tasking the cell the vehicle is in)."""
+        t0 = time.perf_counter()
         leg, states = self._look_ahead()
+        self._plan_ms = (time.perf_counter() - t0) * 1000
         while leg and leg[0].cell == self.planner.position:
             self._leg, self._states = leg, states
             self._adopt()
@@ -487,7 +499,8 @@ class Agent:
                              battery_pct=self._battery_pct(),
                              why="energy left would not cover the next waypoint and the way home")
         self.events.emit("plan", steps=[list(s.cell) for s in leg], segments=sorted(kinds),
-                         energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg")
+                         energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg",
+                         plan_ms=round(self._plan_ms, 1))
 
     async def _upload(self, leg: list[Step], end_state: EpsilonStarPlus, join: int | None) -> None:
         """Upload leg + fail-safe tail, and make the vehicle fly it.
@@ -505,6 +518,7 @@ class Agent:
             points = [Waypoint(s.cell, s.segment) for s in leg]
             if not self._near(self.telemetry.pose, start, 0.1):
                 points.insert(0, Waypoint(start, leg[0].segment))
+                start = self._vehicle_cell()  # the way back to the plan starts where the vehicle is
             first_seq = 2
         else:
             start = leg[join].cell
@@ -547,6 +561,14 @@ class Agent:
         for p, q in zip(points, points[1:]):
             out.extend(Waypoint(c, q.segment, q.tail) for c in safe_route(blocked, [p.cell, q.cell], margin)[1:])
         return out
+
+    def _vehicle_cell(self) -> Cell:
+        """The cell the vehicle is in, if the planner knows it free; else the committed cell."""
+        pose = self.telemetry.pose
+        if pose is None:
+            return self.planner.position
+        cell = self.frame.local_to_cell(pose.north, pose.east)
+        return cell if self.planner.known_free(cell) else self.planner.position
 
     def _clear_from_here(self, cell: Cell) -> bool:
         pose = self.telemetry.pose

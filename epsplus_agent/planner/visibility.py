@@ -173,6 +173,10 @@ class Visibility:
     def copy(self, blocked: np.ndarray) -> "Visibility":
         new = Visibility(blocked)
         new.vertices = set(self.vertices)
-        new.clear = set(self.clear)
+        # The clear-segment cache is shared, not copied: a copy knows no more obstacles than the
+        # planner it came from, so what it finds clear stays clear there, and an obstacle on a
+        # cell believed free empties the one shared set. Copying it made every look-ahead copy
+        # carry (and the garbage collector walk) the whole cache.
+        new.clear = self.clear
         new._array = self._array
         return new
