@@ -45,7 +45,7 @@ AUTO, GUIDED = 3, 4  # ArduSub custom mode numbers (pymavlink mode_mapping_sub)
 # given DISTANCE_SENSOR by raising its rate here; the readers take both.
 STREAMS_HZ = {
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 4.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 2.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 5.0,
     mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: 2.5,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1.0,

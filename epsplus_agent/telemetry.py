@@ -209,7 +209,10 @@ class Telemetry:
             return None
         else:
             lo, hi = ys[i - 1], ys[i]
-        if max(abs(lo[2]), abs(hi[2])) > self.max_turn_rate_dps:
+        turned = abs((hi[1] - lo[1] + 180.0) % 360.0 - 180.0)
+        if max(abs(lo[2]), abs(hi[2])) > self.max_turn_rate_dps or \
+                turned > self.max_turn_rate_dps * (hi[0] - lo[0]) + 1.0:
+            # turning at either sample, or a turn begun and ended between them
             self.dropped["sweep taken while turning"] += 1
             return None
         w = 0.0 if hi[0] == lo[0] else (t - lo[0]) / (hi[0] - lo[0])
