@@ -1,0 +1,52 @@
+"""Telemetry readers: sweeps placed at their own instant, refused while turning; bad fields dropped."""
+import math
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from epsplus_agent.telemetry import Telemetry
+
+MAV = mavlink.MAVLink(None)
+
+
+def attitude(t_ms, yaw_deg, rate_dps=0.0):
+    return mavlink.MAVLink_attitude_message(t_ms, 0, 0, math.radians(yaw_deg), 0, 0, math.radians(rate_dps))
+
+
+def local(t_ms, north, east):
+    return mavlink.MAVLink_local_position_ned_message(t_ms, north, east, 2.0, 0.0, 0.0, 0.0)
+
+
+def sweep(t_s, dist_cm=300):
+    return mavlink.MAVLink_obstacle_distance_message(int(t_s * 1e6), 0, [dist_cm] * 72, 5, 20, 500, 0, 0,
+                                                     mavlink.MAV_FRAME_BODY_FRD)
+
+
+def test_sweep_is_placed_at_the_pose_and_heading_of_its_instant():
+    tel = Telemetry()
+    for msg in (local(0, 0, 0), attitude(0, 90)):
+        tel.ingest(msg)
+    readings = tel.ingest(sweep(0.5))
+    assert not tel.placeable(readings[0])  # its pose has not arrived yet
+    for msg in (local(1000, 1.0, 0.0), attitude(1000, 90)):
+        tel.ingest(msg)
+    pose, bearing = tel.place(readings[0])
+    assert abs(pose.north - 0.5) < 1e-9 and bearing == 90.0
+
+
+def test_sweep_during_a_turn_is_refused():
+    tel = Telemetry()
+    for msg in (local(0, 0, 0), attitude(0, 0), local(1000, 0, 0), attitude(1000, 40)):
+        tel.ingest(msg)  # a 40 degree turn between two samples that both report no yaw rate
+    readings = tel.ingest(sweep(0.5))
+    assert tel.place(readings[0]) is None
+    assert tel.dropped["sweep taken while turning"] == 1
+
+
+def test_non_finite_position_and_impossible_battery_are_dropped():
+    tel = Telemetry()
+    tel.ingest(local(0, float("nan"), 0.0))
+    bad = mavlink.MAVLink_battery_status_message(0, 0, 0, 0, [15000] + [65535] * 9, 100, 10, 10, 140)
+    tel.ingest(bad)
+    assert tel.pose is None and tel.battery is None
+    assert tel.dropped["local_position_ned: non-finite position"] == 1
+    assert tel.dropped["battery_status: remaining outside 0..100 %"] == 1
