@@ -400,8 +400,9 @@ class Agent:
         ends_home = leg[-1].cell == self.frame.dock and not (old and old[-1].cell == self.frame.dock)
         if old and same_prefix and not grew and not ends_home and not force:
             return
-        join = self._join_index(old, leg) if self._moving() else None
-        if self._moving() and join is None:
+        flying = self._flying()
+        join = self._join_index(old, leg) if flying else None
+        if flying and join is None:
             await self._hold()
             self._commit_reached()
             leg, states = self._plan_from_here()
@@ -463,6 +464,16 @@ class Agent:
         start = self._vehicle_time()
         await self._wait_for(lambda: not self._moving() or self._vehicle_time() - start > 5.0, 30.0,
                              "the vehicle did not stop")
+
+    def _flying(self) -> bool:
+        """Is the vehicle working through a mission (even if slowed to a stop at a corner)?
+
+        Only a vehicle that is not (held in GUIDED, mission finished, disarmed) can take a new
+        mission plus MISSION_SET_CURRENT without a race: one in AUTO picks up again at once.
+        """
+        if self.mission is None or self.link.mode != AUTO or not self.link.armed:
+            return False
+        return self.telemetry.mission_state != mavlink.MISSION_STATE_COMPLETE
 
     def _moving(self) -> bool:
         pose = self.telemetry.pose

@@ -65,6 +65,7 @@ class Telemetry:
     battery: BatteryReading | None = None
     altitude_m: float | None = None         # downward rangefinder: height above the bottom
     mission_seq: int | None = None          # MISSION_CURRENT: the item the vehicle is flying
+    mission_state: int | None = None        # MISSION_CURRENT: MISSION_STATE_* (MAVLink 2 extension)
     dropped: Counter = field(default_factory=Counter)
     _poses: deque = field(default_factory=lambda: deque(maxlen=64))
     _yaws: deque = field(default_factory=lambda: deque(maxlen=64))
@@ -135,6 +136,7 @@ class Telemetry:
 
     def _on_mission_current(self, msg) -> None:
         self.mission_seq = int(msg.seq)
+        self.mission_state = getattr(msg, "mission_state", None) or None
 
     def _on_mission_item_reached(self, msg) -> None:
         # the vehicle moves on at once; MISSION_CURRENT says so only at its next report
