@@ -37,6 +37,8 @@ class EnergyEstimator:
     full_pct: float = 100.0
     freeze_after_m: float = 15.0   # metres moved with no change in a reading -> frozen
     max_jump_pct: float = 10.0     # a change bigger than this between readings is a glitch
+    min_sample_m: float = 0.5      # a battery drop over less motion than this teaches no cost per metre
+    min_fit_m: float = 20.0        # metres of samples before the learned cost is used
     _last: BatteryReading | None = None
     _last_odo: tuple[float, float] = (0.0, 0.0)
     _unchanged_since: tuple[float, float] = (0.0, 0.0)
@@ -88,15 +90,18 @@ class EnergyEstimator:
             return
         used = self.units(prev.remaining_pct) - self.units(reading.remaining_pct)
         dc, dt = coverage_m - self._last_odo[0], travel_m - self._last_odo[1]
-        if used > 0 and dc + dt > 0:  # only drain intervals; charging teaches nothing per metre
-            self._samples.append((dc, dt, used))
+        if used < 0:  # charging teaches nothing per metre
             self._last_odo = (coverage_m, travel_m)
-        elif used < 0:
+        elif used > 0:
+            # A drop while (nearly) standing still is hotel load, not a cost per metre: waiting
+            # on the dock would otherwise teach that a metre costs the earth.
+            if dc + dt >= self.min_sample_m:
+                self._samples.append((dc, dt, used))
             self._last_odo = (coverage_m, travel_m)
 
     def fit(self) -> CostFit | None:
         """Least-squares cost per metre (coverage, travel) over the drain intervals seen."""
-        if len(self._samples) < 3:
+        if len(self._samples) < 3 or sum(c + t for c, t, _ in self._samples) < self.min_fit_m:
             return None
         a = np.array([(c, t) for c, t, _ in self._samples])
         b = np.array([u for _, _, u in self._samples])

@@ -27,7 +27,7 @@ def test_measured_lower_than_model_wins_and_never_the_other_way():
 def test_cost_per_metre_is_learned_and_scales_the_energy_down():
     est = EnergyEstimator(EnergyModel(capacity=100.0, coverage_per_m=1.0, travel_per_m=0.5))
     samples, cov, trav, pct = [(100, 0.0, 0.0)], 0.0, 0.0, 100
-    for k in range(12):  # each % of battery pays for 0.8 m of coverage or 1.6 m of travel: 1.25x dearer
+    for k in range(24):  # each % of battery pays for 0.8 m of coverage or 1.6 m of travel: 1.25x dearer
         if k % 2:
             cov += 0.8
         else:
