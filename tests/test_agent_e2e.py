@@ -194,3 +194,31 @@ def test_bad_config_is_one_line_naming_the_key(tmp_path, extra, needle):
     assert done.returncode == 2
     assert needle in done.stderr, done.stderr
     assert done.stderr.count("\n") == 1
+
+
+def test_virtual_sonar_meets_the_map_obstacles_on_an_empty_vehicle(tmp_path):
+    """SITL has no obstacles: --virtual-sonar takes the readings from a map at the reported pose."""
+    from sim import BatteryConfig, EmulatorConfig
+    from sim.process import EmulatorProcess
+
+    from epsplus_agent.planner.grid import O
+    from epsplus_agent.session import fly
+    from epsplus_agent.world import map_from_text
+
+    mp, _cfg = scenario(tmp_path)
+    virtual = load_map(mp)
+    open_water = map_from_text("\n".join("." * virtual.shape[1] for _ in range(virtual.shape[0])), virtual.dock)
+    emu = EmulatorProcess(EmulatorConfig(world=open_water, speedup=60.0,
+                                         battery=BatteryConfig.for_planner_units(E0, charge_w=400.0)))
+    endpoint = emu.start(["tcp:127.0.0.1:0"])[0]
+    cfg = parse_config({"map": {"file": str(mp)}, "energy": {"capacity": E0}}, "test")
+    try:
+        agent, _stats = asyncio.run(fly(cfg, endpoint, Outputs.create(tmp_path / "o"), virtual, virtual_sonar=True))
+    finally:
+        truth = emu.stop()
+    known_obstacles = agent.planner.states == O
+    assert (known_obstacles & virtual.blocked).sum() >= 4          # it met the map's obstacles
+    assert not (known_obstacles & ~virtual.blocked).any()           # and invented none
+    flown = {open_water.frame.local_to_cell(n, e) for _t, n, e in truth.path}
+    assert not any(virtual.blocked[c] for c in flown), "the vehicle never entered a virtual obstacle"
+    assert truth.cell == virtual.dock
