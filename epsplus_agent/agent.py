@@ -390,6 +390,7 @@ class Agent:
         plan never saw.
         """
         self._new_obstacle = False
+        self.planner.set_energy_left(self.energy.energy_left(self.planner.energy_left))
         old = self._leg
         leg, states = self._plan_from_here()
         if not leg:
@@ -471,8 +472,8 @@ class Agent:
         Only a vehicle that is not (held in GUIDED, mission finished, disarmed) can take a new
         mission plus MISSION_SET_CURRENT without a race: one in AUTO picks up again at once.
         """
-        if self.mission is None or self.link.mode != AUTO or not self.link.armed:
-            return False
+        if self.link.mode != AUTO or not self.link.armed:
+            return False  # (a restarted agent may find the vehicle flying a mission it never saw)
         return self.telemetry.mission_state != mavlink.MISSION_STATE_COMPLETE
 
     def _moving(self) -> bool:
@@ -622,6 +623,8 @@ class Agent:
         await self._wait_for(charged, 1e9, "battery full")
         self.planner.recharge()
         self.planner.set_energy_left(self.energy.energy_left(self.planner.energy_left))
+        if self.on_progress:
+            self.on_progress(self)
         self.stats.advances += 1
         self.events.emit("recharged", battery_pct=self._battery_pct(), trip=self.planner.trips,
                          why="battery full; advancing to the nearest unexplored cell")

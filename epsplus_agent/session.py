@@ -33,6 +33,7 @@ from .planner.epsplus import EpsilonStarPlus, PlannerConfig
 from .planner.grid import E, O
 from .plot import plot_trajectory
 from .sonar import VirtualSonar
+from .state import load_state, save_state
 from .tlog import TlogWriter
 from .world import GridMap
 
@@ -102,24 +103,42 @@ class Progress:
 
 
 async def fly(cfg: Config, conn_str: str, out: Outputs, world: GridMap, *, virtual_sonar: bool = False,
-              progress: Callable | None = None) -> tuple[Agent, RunStats]:
+              progress: Callable | None = None, state_file: str | Path | None = None) -> tuple[Agent, RunStats]:
     """Connect, cover, come home. ``world`` gives the grid's shape and dock (its obstacles are
     used only by the virtual sonar)."""
     events = EventLog(out.events)
     tlog = TlogWriter(out.tlog)
     link = None
     try:
+        planner = make_planner(cfg, world.shape, world.dock)
+        anchor: dict = {}
+        if state_file is not None:
+            loaded = load_state(state_file)
+            if loaded is not None:
+                restored, anchor = loaded
+                if restored.config.shape != world.shape or restored.config.dock != world.dock:
+                    raise UserError(f"state file {state_file} is for a {restored.config.shape} grid with dock "
+                                    f"{restored.config.dock}, not this area")
+                planner = restored
+                events.emit("resumed", state_file=str(state_file), at=list(planner.position), trips=planner.trips,
+                            covered=int((planner.states == E).sum()))
         link = await MavConnection.open(
             conn_str, source_system=cfg.link.source_system, target_system=cfg.link.target_system,
             tlog=tlog, signing_key=cfg.link.signing_key_file, require_signing=cfg.link.require_signing,
             heartbeat_timeout=cfg.link.heartbeat_timeout_s, manual_control=cfg.link.manual_control)
         await link.wait_heartbeat(cfg.link.heartbeat_timeout_s)
         events.emit("connected", connect=conn_str)
-        planner = make_planner(cfg, world.shape, world.dock)
         sonar = VirtualSonar(world, cfg.scenario.sensor.range_m, cfg.scenario.sensor.beams) if virtual_sonar else None
+        def on_commit(agent: Agent) -> None:
+            if state_file is not None:
+                save_state(state_file, agent.planner, agent.telemetry.anchor())
+            if progress:
+                progress(agent)
+
         agent = Agent(link, planner, GridFrame(world.dock, world.cell_m), cfg.agent, events,
                       EnergyEstimator(cfg.scenario.energy, full_pct=cfg.agent.full_pct), sonar, cfg.vehicle,
-                      on_progress=progress, on_upload=MissionArchive(out.root / "missions"))
+                      on_progress=on_commit, on_upload=MissionArchive(out.root / "missions"))
+        agent.telemetry.restore_anchor(anchor)  # a resumed agent must not take "here" for the dock
         try:
             stats = await agent.run()
         except AgentError as exc:

@@ -179,6 +179,22 @@ class Telemetry:
             out.append(RangeReading(t, (msg.angle_offset + i * increment) % 360.0, dist, hi / 100.0, relative))
         return out
 
+    # -- the dock anchor ----------------------------------------------------------------------
+    def anchor(self) -> dict:
+        """Where the dock is in the vehicle's frames (the first position seen): for state files."""
+        out: dict = {}
+        if self.dock_ned is not None:
+            out["dock_ned"] = list(self.dock_ned)
+        if self.geo is not None:
+            out["dock_latlon"] = [self.geo.home_lat, self.geo.home_lon]
+        return out
+
+    def restore_anchor(self, saved: dict) -> None:
+        if "dock_ned" in saved:
+            self.dock_ned = (float(saved["dock_ned"][0]), float(saved["dock_ned"][1]))
+        if "dock_latlon" in saved:
+            self.geo = GeoFrame(float(saved["dock_latlon"][0]), float(saved["dock_latlon"][1]))
+
     # -- poses ----------------------------------------------------------------------------
     def _add_pose(self, pose: Pose) -> None:
         if self._poses and pose.t < self._poses[-1].t:

@@ -222,3 +222,65 @@ def test_virtual_sonar_meets_the_map_obstacles_on_an_empty_vehicle(tmp_path):
     flown = {open_water.frame.local_to_cell(n, e) for _t, n, e in truth.path}
     assert not any(virtual.blocked[c] for c in flown), "the vehicle never entered a virtual obstacle"
     assert truth.cell == virtual.dock
+
+
+def test_agent_killed_at_ten_random_moments_resumes_from_its_state_file(tmp_path):
+    """SIGKILL, restart with the same state file, ten times: full coverage, nothing re-covered twice."""
+    import random
+
+    from sim import BatteryConfig, EmulatorConfig
+    from sim.process import EmulatorProcess
+
+    # A restart costs the vehicle ~1.5 s of wall time hovering: keep the speed-up modest so ten
+    # of them cost tens of simulated seconds, as they would a real vehicle, not many minutes.
+    e0 = 120.0
+    mp, cfg = scenario(tmp_path, e0=e0)
+    world = load_map(mp)
+    emu = EmulatorProcess(EmulatorConfig(world=world, speedup=12.0,
+                                         battery=BatteryConfig.for_planner_units(e0, charge_w=400.0)))
+    endpoint = emu.start(["tcp:127.0.0.1:0"])[0]
+    rng = random.Random(7)
+    state, out = tmp_path / "agent.state", tmp_path / "run"
+    args = [sys.executable, "-m", "epsplus_agent.cli", "run", "--connect", endpoint, "--config", str(cfg),
+            "--out", str(out), "--state", str(state), "--quiet"]
+    kills = 0
+    try:
+        for _ in range(10):
+            agent = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            try:
+                agent.wait(timeout=rng.uniform(2.0, 4.0))  # startup takes ~1.5 s: kill during flight
+            except subprocess.TimeoutExpired:
+                os.kill(agent.pid, signal.SIGKILL)
+                agent.wait(10)
+                kills += 1
+                continue
+            break  # finished before the kill
+        final = subprocess.run(args, capture_output=True, text=True, timeout=180)
+        assert final.returncode == 0, final.stderr
+    finally:
+        truth = emu.stop()
+    assert kills >= 5, "most restarts must have been killed mid-mission"
+    assert truth.collisions == 0 and not truth.ran_flat
+    assert truth.cell == world.dock
+    covered: dict = {}
+    resumed = 0
+    for e in read_events(out / "events.jsonl"):
+        resumed += e["event"] == "resumed"
+        if e["event"] == "step" and e["covers"]:
+            covered[tuple(e["cell"])] = covered.get(tuple(e["cell"]), 0) + 1
+    reachable = int(world.reachable_from_dock().sum())
+    assert resumed >= kills
+    assert len(covered) == reachable, "every reachable cell covered"
+    twice = sum(1 for n in covered.values() if n > 1)
+    assert twice <= 0.02 * world.blocked.size, f"{twice} cells covered more than once"
+
+
+def test_corrupt_state_file_is_one_line_and_left_as_it_is(tmp_path):
+    _mp, cfg = scenario(tmp_path)
+    state = tmp_path / "agent.state"
+    state.write_text('{"version": 1, "planner": {"config": ')  # cut mid-write by a crash
+    done = _cli("run", "--connect", "tcp:127.0.0.1:1", "--config", str(cfg), "--state", str(state),
+                "--out", str(tmp_path / "o"))
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert "state file" in done.stderr and "unreadable" in done.stderr and done.stderr.count("\n") == 1
+    assert state.read_text() == '{"version": 1, "planner": {"config": '

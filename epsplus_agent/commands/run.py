@@ -38,6 +38,8 @@ def register(sub) -> None:
     p.add_argument("--virtual-sonar", metavar="MAP", help="take range readings from this map at the vehicle's "
                                                            "reported position (for SITL, which has no obstacles)")
     p.add_argument("--out", metavar="DIR", help="log directory (default: runs/YYYYmmdd-HHMMSS)")
+    p.add_argument("--state", metavar="FILE", help="state file: written after every step; if it exists at "
+                                                  "start, the agent resumes from it (crash recovery)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=main)
 
@@ -55,7 +57,7 @@ def main(args: argparse.Namespace) -> int:
     progress = None if args.quiet else Progress(int(world.reachable_from_dock().sum()) if args.virtual_sonar
                                                 else int((~world.blocked).sum()), sys.stderr)
     agent, stats = asyncio.run(fly(cfg, cfg.link.connect, out, world, virtual_sonar=bool(args.virtual_sonar),
-                                   progress=progress))
+                                   progress=progress, state_file=args.state))
     summary = summarise(agent, stats, world)
     write_outputs(out, agent, summary, None)
     print(f"covered {summary['covered_cells']} cells in {summary['trips']} trips, "
