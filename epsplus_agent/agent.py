@@ -19,19 +19,20 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections import deque
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .battery import EnergyEstimator
-from .events import EventLog
 from .clearance import clearance, safe_route
+from .events import EventLog
 from .geometry import Cell, GeoFrame, GridFrame, cell_centre
 from .link.connection import MavConnection
-from .link.mission_protocol import MissionClient
+from .link.connection import CommandError, LinkError
+from .link.mission_protocol import MissionClient, MissionError
 from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, build_mission
 from .planner.epsplus import EpsilonStarPlus, Step
 from .sonar import Observation, VirtualSonar, readings_to_cells
@@ -78,6 +79,7 @@ class AgentOptions:
     charge_timeout_s: float = 7200.0  # vehicle seconds to wait at the dock for a full battery
     stall_timeout_s: float = 120.0   # vehicle seconds without progress before re-synchronising
     max_recoveries: int = 5          # re-synchronisations before the run is given up
+    outage_timeout_s: float = 600.0  # wall seconds to wait for a lost link before giving up
 
 
 @dataclass
@@ -89,6 +91,7 @@ class RunStats:
     steps: int = 0
     tail_entries: int = 0
     recoveries: int = 0
+    outages: int = 0
     wall_s: float = 0.0
     coverage_m: float = 0.0
     travel_m: float = 0.0
@@ -142,6 +145,7 @@ class Agent:
         self._odo_at_commit = 0.0
         self._speed: float | None = None
         self._plan_ms = 0.0
+        self._link_down = False
         self._swept = False
         self._unplaced: deque[list[RangeReading]] = deque(maxlen=50)
         self._swept_at: tuple[float, float, float] | None = None
@@ -291,10 +295,11 @@ class Agent:
         while self._leg:
             self._pose_event.clear()
             try:
-                await asyncio.wait_for(self._pose_event.wait(), timeout=2.0)
+                await asyncio.wait_for(self._pose_event.wait(), timeout=0.5)
             except asyncio.TimeoutError:
                 self._check_link()
                 continue
+            self._check_link()
             moved = self._commit_reached()
             if moved:
                 last_progress = self._vehicle_time()
@@ -413,7 +418,32 @@ class Agent:
         self._log_decisions(old, leg)
         self._leg, self._states = leg, states
         self._pending = Observation(frozenset(), frozenset())
-        await self._upload(leg, states[-1], join)
+        try:
+            await self._upload(leg, states[-1], join)
+        except (MissionError, LinkError, CommandError) as exc:
+            if self.link.seconds_since_heartbeat < 2.0:
+                raise  # the vehicle is there and said no: that is for the operator
+            await self._resync(str(exc))
+
+    async def _resync(self, why: str) -> None:
+        """The link went down mid-transfer: wait for it, learn what the vehicle holds, re-plan.
+
+        Meanwhile the vehicle flies the last mission it accepted, which ends on the dock.
+        """
+        self.events.emit("transfer_lost", why=why, at=list(self.planner.position))
+        start = time.monotonic()
+        while not self.link.vehicle_alive:
+            if time.monotonic() - start > self.opts.outage_timeout_s:
+                raise AgentError(f"the link has been down for {self.opts.outage_timeout_s:.0f} s")
+            await asyncio.sleep(0.2)
+        on_vehicle = await self.missions.download()
+        known = self.mission is not None and [i.seq for i in on_vehicle] == [i.seq for i in self.mission.items] \
+            and all(a == b for a, b in zip(on_vehicle[1:], self.mission.items[1:]))
+        self.events.emit("link_back", after_s=round(time.monotonic() - start, 1), mission_items=len(on_vehicle),
+                         mission_is_ours=known)
+        if not known:
+            self.mission = None  # what flies is not what we think: plan as if from scratch
+        await self._replan(force=True)
 
     def _join_index(self, old: list[Step], leg: list[Step]) -> int | None:
         """Where a new plan can take over from the mission in flight, or None (hold first).
@@ -602,8 +632,15 @@ class Agent:
             await self.link.arm()
 
     def _check_link(self) -> None:
-        if not self.link.vehicle_alive:
-            self.events.emit("link_lost", since_s=round(self.link.seconds_since_heartbeat, 1))
+        """Note a silent vehicle once per outage (it flies on with the last mission it accepted)."""
+        alive = self.link.vehicle_alive
+        if not alive and not self._link_down:
+            self.stats.outages += 1
+            self.events.emit("link_lost", since_s=round(self.link.seconds_since_heartbeat, 1),
+                             at=list(self.planner.position))
+        elif alive and self._link_down:
+            self.events.emit("link_back")
+        self._link_down = not alive
 
     def _vehicle_time(self) -> float:
         pose = self.telemetry.pose

@@ -73,7 +73,9 @@ class EnergyEstimator:
         return flag
 
     def _check(self, before: float, now: float, coverage_m: float, travel_m: float) -> str | None:
-        if abs(now - before) > self.max_jump_pct:
+        # Only a jump *up* is suspect: a drop, however sudden, is the pessimistic side and is
+        # believed (after a link outage the battery really is much lower than last heard).
+        if now - before > self.max_jump_pct and not self._charging_plausible(coverage_m, travel_m):
             return f"battery reading jumped {before:.0f}% -> {now:.0f}%: ignored, using the energy model"
         if now != before:
             self._unchanged_since = (coverage_m, travel_m)
@@ -82,6 +84,10 @@ class EnergyEstimator:
         if moved > self.freeze_after_m and self.trusted:
             return f"battery reading frozen at {now:.0f}% over {moved:.0f} m: using the energy model"
         return None
+
+    def _charging_plausible(self, coverage_m: float, travel_m: float) -> bool:
+        """A rise is charging if the vehicle has not moved since the last reading (on the dock)."""
+        return abs(coverage_m + travel_m - sum(self._last_odo)) < 0.5
 
     def _learn(self, reading: BatteryReading, coverage_m: float, travel_m: float) -> None:
         prev = self._last

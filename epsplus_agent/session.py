@@ -196,6 +196,7 @@ def summarise(agent: Agent, stats: RunStats, world: GridMap, extra: dict | None 
         "steps": stats.steps,
         "tail_entries": stats.tail_entries,
         "recoveries": stats.recoveries,
+        "outages": stats.outages,
         "sensor_faults": list(agent.energy.flags),
         "dropped_messages": dict(agent.telemetry.dropped),
         "link": agent.link.stats.__dict__ if hasattr(agent.link.stats, "__dict__") else {},

@@ -39,9 +39,10 @@ def scenario(tmp_path: Path, extra: str = "", e0: float = E0) -> tuple[Path, Pat
     return mp, cfg
 
 
-def run_simulation(tmp_path: Path, speedup: float = 60.0, **emu) -> tuple[dict, Outputs]:
-    mp, cfg_path = scenario(tmp_path)
-    cfg = parse_config({"map": {"file": str(mp)}, "energy": {"capacity": E0}}, "test")
+def run_simulation(tmp_path: Path, speedup: float = 60.0, e0: float = E0, link: dict | None = None,
+                   **emu) -> tuple[dict, Outputs]:
+    mp, cfg_path = scenario(tmp_path, e0=e0)
+    cfg = parse_config({"map": {"file": str(mp)}, "energy": {"capacity": e0}, "link": link or {}}, "test")
     out = Outputs.create(tmp_path / "out", fresh=True)
     summary = asyncio.run(simulate(cfg, load_map(mp), out, speedup, charge_w=400.0, emulator_options=emu))
     return summary, out
@@ -284,3 +285,24 @@ def test_corrupt_state_file_is_one_line_and_left_as_it_is(tmp_path):
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert "state file" in done.stderr and "unreadable" in done.stderr and done.stderr.count("\n") == 1
     assert state.read_text() == '{"version": 1, "planner": {"config": '
+
+
+def test_link_outage_mid_coverage_is_survived(tmp_path):
+    """Nothing gets through for 60 simulated seconds (2 s of wall time): the vehicle flies on with
+    the last mission it accepted, the agent notices, re-synchronises and finishes the coverage.
+
+    Known limit (see the issue note): if the outage strikes while the agent holds the vehicle in
+    GUIDED for a re-plan, the vehicle hovers until the link is back; a long outage then drains it.
+    """
+    from sim import FaultConfig
+
+    summary, out = run_simulation(tmp_path, speedup=30.0, e0=120.0, link={"heartbeat_timeout_s": 1.0},
+                                  faults=FaultConfig(outages=((60.0, 120.0),)))
+    kinds = [e["event"] for e in read_events(out.events)]
+    assert "link_lost" in kinds, "the agent noticed the silence"
+    log = mavutil.mavlink_connection(str(out.tlog))
+    stamps = [m.time_boot_ms / 1000 for m in iter(lambda: log.recv_match(type="LOCAL_POSITION_NED"), None)]
+    assert max(b - a for a, b in zip(stamps, stamps[1:])) >= 50.0, "the outage really happened"
+    assert summary["coverage_ratio"] == 1.0
+    assert summary["collisions"] == 0 and not summary["ran_flat"]
+    assert summary["final_cell"] == summary["dock"]

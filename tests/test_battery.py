@@ -48,8 +48,15 @@ def test_frozen_reading_is_flagged_and_the_model_takes_over():
     assert est.energy_left(95.0) == 95.0  # the frozen 80 % is no longer trusted
 
 
-def test_jump_is_ignored_and_flagged():
+def test_jump_up_in_flight_is_ignored_and_flagged():
     est = EnergyEstimator(EnergyModel(capacity=100.0))
-    flags = feed(est, [(80, 0, 0), (79, 1, 0), (30, 2, 0)])
+    flags = feed(est, [(40, 0, 0), (39, 1, 0), (95, 2, 0)])
     assert any("jumped" in f for f in flags)
-    assert est.energy_left(90.0) == 90.0
+    assert est.energy_left(90.0) == 90.0  # the model carries on alone
+
+
+def test_sudden_drop_is_believed():
+    """After a link outage the battery really is lower than last heard: never ignore a drop."""
+    est = EnergyEstimator(EnergyModel(capacity=100.0))
+    feed(est, [(76, 0, 0), (75, 1, 0), (20, 40, 0), (19, 41, 0)])
+    assert est.energy_left(70.0) <= 20.0
