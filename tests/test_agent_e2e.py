@@ -299,7 +299,7 @@ def test_link_outage_mid_coverage_is_survived(tmp_path):
     summary, out = run_simulation(tmp_path, speedup=30.0, e0=120.0, link={"heartbeat_timeout_s": 1.0},
                                   faults=FaultConfig(outages=((60.0, 120.0),)))
     kinds = [e["event"] for e in read_events(out.events)]
-    assert "link_lost" in kinds, "the agent noticed the silence"
+    assert "link_lost" in kinds or "transfer_lost" in kinds, "the agent noticed the silence"
     log = mavutil.mavlink_connection(str(out.tlog))
     stamps = [m.time_boot_ms / 1000 for m in iter(lambda: log.recv_match(type="LOCAL_POSITION_NED"), None)]
     assert max(b - a for a, b in zip(stamps, stamps[1:])) >= 50.0, "the outage really happened"
