@@ -154,12 +154,14 @@ class Agent:
     async def run(self) -> RunStats:
         start = time.monotonic()
         reader = asyncio.create_task(self._read_loop())
+        watchdog = asyncio.create_task(self._watch_link())
         try:
             await self._prepare()
             await self._cover()
             await self._finish()
         finally:
             reader.cancel()
+            watchdog.cancel()
             self.stats.wall_s = time.monotonic() - start
         return self.stats
 
@@ -297,9 +299,7 @@ class Agent:
             try:
                 await asyncio.wait_for(self._pose_event.wait(), timeout=0.5)
             except asyncio.TimeoutError:
-                self._check_link()
                 continue
-            self._check_link()
             moved = self._commit_reached()
             if moved:
                 last_progress = self._vehicle_time()
@@ -630,6 +630,11 @@ class Agent:
             await self.link.set_mode(AUTO)
         if not self.link.armed:
             await self.link.arm()
+
+    async def _watch_link(self) -> None:
+        while True:
+            await asyncio.sleep(0.25)
+            self._check_link()
 
     def _check_link(self) -> None:
         """Note a silent vehicle once per outage (it flies on with the last mission it accepted)."""
