@@ -21,7 +21,7 @@ import asyncio
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -98,7 +98,6 @@ class RunStats:
     energy_model_used: float = 0.0     # model units, from the steps flown
     energy_measured_used: float = 0.0  # model units, from the battery's drops
     min_battery_pct: float | None = None
-    track: list[tuple[float, float, float, str]] = field(default_factory=list)  # t, north, east, segment
 
 
 class AgentError(RuntimeError):
@@ -143,7 +142,6 @@ class Agent:
         self._last_pose: Pose | None = None
         self._last_pct: float | None = None
         self._odo_at_commit = 0.0
-        self._speed: float | None = None
         self._plan_ms = 0.0
         self._link_down = False
         self._swept = False
@@ -252,7 +250,6 @@ class Agent:
             else:
                 self.stats.travel_m += d
         self._last_pose = pose
-        self.stats.track.append((pose.t, pose.north, pose.east, self._segment))
         self._pose_event.set()
 
     def _on_battery(self) -> None:
@@ -406,9 +403,10 @@ class Agent:
         ends_home = leg[-1].cell == self.frame.dock and not (old and old[-1].cell == self.frame.dock)
         if old and same_prefix and not grew and not ends_home and not force:
             return
-        flying = self._flying()
-        join = self._join_index(old, leg) if flying else None
-        if flying and join is None:
+        join = self._join_index(old, leg) if self._flying() else None
+        if join is None and self.link.mode == AUTO and self.link.armed:
+            # A vehicle in AUTO, even one done with its mission, takes up a new mission at the
+            # item number it has the moment the upload lands: hold it still first.
             await self._hold()
             self._commit_reached()
             leg, states = self._plan_from_here()
@@ -589,11 +587,12 @@ class Agent:
         await self._ensure_auto_armed()
 
     async def _command_speed(self, segment: str) -> None:
-        """Set the leg's speed now: a DO_CHANGE_SPEED item before the current one is skipped."""
-        speed = self.vehicle.speed_for(segment)
-        if speed != self._speed:
-            await self.link.command_long(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, speed, -1, 0, 0, 0, 0)
-            self._speed = speed
+        """Set the leg's speed now: a DO_CHANGE_SPEED item before the current one is skipped.
+
+        Sent after every upload: the vehicle may have run a speed item of the previous mission
+        (its fail-safe tail's), so what we last commanded is no guide to what it flies at.
+        """
+        await self.link.command_long(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, self.vehicle.speed_for(segment), -1, 0, 0, 0, 0)
 
     def _with_clearance(self, points: list[Waypoint]) -> list[Waypoint]:
         """Replace legs that pass too close to an obstacle by detours that keep the margin."""
