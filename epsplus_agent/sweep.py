@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import bearing_vector
 
 
 def _pieces(origin, bearings, lengths):
