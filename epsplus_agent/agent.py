@@ -18,6 +18,7 @@ mission that ends on the dock, so if this process dies the vehicle goes home by 
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
 import time
 from collections import deque
@@ -33,7 +34,7 @@ from .geometry import Cell, GeoFrame, GridFrame, cell_centre
 from .link.connection import MavConnection
 from .link.connection import CommandError, LinkError
 from .link.mission_protocol import MissionClient, MissionError
-from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, build_mission
+from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, build_mission, with_holds
 from .planner.epsplus import EpsilonStarPlus, Step
 from .sonar import Observation, VirtualSonar, readings_to_cells
 from .telemetry import Pose, RangeReading, Telemetry
@@ -80,6 +81,8 @@ class AgentOptions:
     stall_timeout_s: float = 120.0   # vehicle seconds without progress before re-synchronising
     max_recoveries: int = 5          # re-synchronisations before the run is given up
     outage_timeout_s: float = 600.0  # wall seconds to wait for a lost link before giving up
+    hold_min_s: float = 15.0         # vehicle seconds a hold point waits for the next mission, at least
+    hold_max_s: float = 30.0         # ... and at most: if the agent is gone, the vehicle goes on after it
 
 
 @dataclass
@@ -98,6 +101,22 @@ class RunStats:
     energy_model_used: float = 0.0     # model units, from the steps flown
     energy_measured_used: float = 0.0  # model units, from the battery's drops
     min_battery_pct: float | None = None
+
+
+@dataclass(frozen=True)
+class Join:
+    """Where a new plan takes over in flight: its leg index, and the item number it gets."""
+
+    index: int
+    seq: int
+
+
+@dataclass(frozen=True)
+class HoldPoint:
+    """Where a vehicle waits for its next mission: the item it waits on, and the cell."""
+
+    seq: int
+    cell: Cell
 
 
 class AgentError(RuntimeError):
@@ -147,6 +166,8 @@ class Agent:
         self._swept = False
         self._unplaced: deque[list[RangeReading]] = deque(maxlen=50)
         self._swept_at: tuple[float, float, float] | None = None
+        self._held: HoldPoint | None = None  # the vehicle waits there for the next mission
+        self._upload_vehicle_s: deque[float] = deque(maxlen=8)
 
     # -- setup ------------------------------------------------------------------------------
     async def run(self) -> RunStats:
@@ -404,19 +425,19 @@ class Agent:
         if old and same_prefix and not grew and not ends_home and not force:
             return
         join = self._join_index(old, leg) if self._flying() else None
-        if join is None and self.link.mode == AUTO and self.link.armed:
-            # A vehicle in AUTO, even one done with its mission, takes up a new mission at the
-            # item number it has the moment the upload lands: hold it still first.
-            await self._hold()
-            self._commit_reached()
-            leg, states = self._plan_from_here()
-            if not leg:
-                self._leg, self._states = [], []
-                return
-        self._log_decisions(old, leg)
-        self._leg, self._states = leg, states
-        self._pending = Observation(frozenset(), frozenset())
         try:
+            if join is None and self.link.mode == AUTO and self.link.armed:
+                # A vehicle in AUTO, even one done with its mission, takes up a new mission at the
+                # item number it has the moment the upload lands: hold it still first.
+                await self._hold()
+                self._commit_reached()
+                leg, states = self._plan_from_here()
+                if not leg:
+                    self._leg, self._states, self._held = [], [], None
+                    return
+            self._log_decisions(old, leg)
+            self._leg, self._states = leg, states
+            self._pending = Observation(frozenset(), frozenset())
             await self._upload(leg, states[-1], join)
         except (MissionError, LinkError, CommandError) as exc:
             if self.link.seconds_since_heartbeat < 2.0:
@@ -443,7 +464,7 @@ class Agent:
             self.mission = None  # what flies is not what we think: plan as if from scratch
         await self._replan(force=True)
 
-    def _join_index(self, old: list[Step], leg: list[Step]) -> int | None:
+    def _join_index(self, old: list[Step], leg: list[Step]) -> Join | None:
         """Where a new plan can take over from the mission in flight, or None (hold first).
 
         That is the leg index of the waypoint the vehicle is flying to, if the new plan goes
@@ -452,28 +473,24 @@ class Agent:
         mission lands), the straight way there keeps the clearance, and the item number is
         low enough to pad the new mission up to it.
         """
-        seq = self.telemetry.mission_seq
-        if self.mission is None or seq is None or not 2 <= seq <= self.opts.max_padding:
+        ahead = self._ahead()
+        if not ahead or ahead[0] > self.opts.max_padding:
             return None
-        target = self.mission.waypoints.get(seq)
-        if target is None or target.tail or not self._clear_from_here(target.cell):
+        target = self.mission.waypoints[ahead[0]]
+        if target.tail or not self._clear_from_here(target.cell):
             return None
-        after = self.mission.waypoints.get(self._next_waypoint_seq(seq))
+        after = self.mission.waypoints[ahead[1]] if len(ahead) > 1 else None
         join = None
         for j, (a, b) in enumerate(zip(old, leg)):
             if a.cell != b.cell:
                 return None
             if join is None and b.cell == target.cell:
-                join = j
+                join = Join(j, ahead[0])
                 if after is None or after.tail:
                     return join
             elif join is not None and b.cell == after.cell:
                 return join
         return None
-
-    def _next_waypoint_seq(self, seq: int) -> int:
-        later = [s for s in self.mission.waypoints if s > seq] if self.mission else []
-        return min(later) if later else -1
 
     def _plan_from_here(self) -> tuple[list[Step], list[EpsilonStarPlus]]:
         """Look ahead, committing zero-length steps (tasking the cell the vehicle is in)."""
@@ -487,9 +504,112 @@ class Agent:
         return leg, states
 
     async def _hold(self) -> None:
-        """Stop the vehicle where it is (GUIDED holds position on ArduSub) before a turn of plan."""
+        """Bring the vehicle to rest before a turn of plan, so the next mission starts where it is.
+
+        In flight the hold is itself a mission: the one the vehicle is flying, item for item,
+        with a wait at the waypoint it is flying to (moved nearer, to a planned cell it cannot
+        pass during the upload, where that keeps the way on clear) and at the one after. If the
+        agent or the link dies meanwhile, the vehicle waits that long and flies on along the old
+        leg and its fail-safe tail: home. GUIDED, which holds for ever, is kept for a vehicle
+        whose mission is finished (it is on the dock) or whose way ahead is no longer clear,
+        where stopping at once comes first.
+        """
+        mission, why_not = self._hold_mission()
+        if mission is None:
+            await self._stop_guided(f"the plan turns away from the mission ({why_not})")
+            return
+        sent = await self._send(mission)
+        holds = {seq: wp for seq, wp in mission.waypoints.items() if wp.hold_s}
+        first = holds[min(holds)]
+        self.events.emit("hold", at=_pose_list(self.telemetry.pose), cell=list(first.cell), seq=min(holds),
+                         wait_s=first.hold_s, why="the plan turns away from the mission", **sent)
+        last = max(holds)
+
+        def waiting() -> bool:
+            self._commit_reached()  # on its way there it flies the old leg: keep up with it
+            seq = self.telemetry.mission_seq
+            return self._waiting_at(holds) is not None or seq is None or seq > last
+
+        await self._wait_for(waiting, self.opts.outage_timeout_s, "the vehicle did not reach its hold point")
+        self._held = self._waiting_at(holds)
+        if self._held is None:  # it went on without waiting (the upload was slow): stop it the hard way
+            await self._stop_guided("the vehicle passed its hold point")
+
+    def _waiting_at(self, holds: dict[int, Waypoint]) -> HoldPoint | None:
+        seq = self.telemetry.mission_seq
+        wp = holds.get(seq) if seq is not None else None
+        if wp is None or self._moving() or not self._near(self.telemetry.pose, wp.cell):
+            return None
+        return HoldPoint(seq, wp.cell)
+
+    def _still_waiting(self, held: HoldPoint) -> bool:
+        return self.telemetry.mission_seq == held.seq and not self._moving()
+
+    def _ahead(self) -> list[int]:
+        """Item numbers of the mission's waypoints still to fly, from the one the vehicle flies to.
+
+        Waypoints at the committed cell are behind it (a mission started from a hold point
+        begins with that point twice); MISSION_CURRENT may not have caught up with them yet.
+        """
+        seq, mission = self.telemetry.mission_seq, self.mission
+        if mission is None or seq is None or seq < 2:
+            return []
+        later = [q for q in sorted(mission.waypoints) if q >= seq]
+        return list(itertools.dropwhile(lambda q: mission.waypoints[q].cell == self.planner.position, later))
+
+    def _hold_mission(self) -> tuple[Mission | None, str]:
+        """The mission in flight with waits at two waypoints ahead, or None and why (use GUIDED).
+
+        The first wait is at the first waypoint the vehicle cannot reach before the upload
+        lands (moved back along its segment to the planned cell where that distance runs out,
+        if the way on from there is clear); the second, at the waypoint after it, catches a
+        vehicle that got past the first while the upload was slow.
+        """
+        if not self._flying():
+            return None, "mission finished" if self.link.mode == AUTO else "not in AUTO"
+        ahead = self._ahead()
+        if not ahead or ahead[0] > self.opts.max_padding:
+            return None, f"item {self.telemetry.mission_seq} cannot be kept"
+        wps = self.mission.waypoints
+        if not self._clear_from_here(wps[ahead[0]].cell):
+            return None, "the way ahead is no longer clear"
+        pose = self.telemetry.pose
+        reach = pose.speed * 1.5 * self._typical_upload_s() + 0.5  # metres flown before it lands
+        prev, i = (pose.north, pose.east), 0
+        while i + 1 < len(ahead) and math.dist(prev, self.frame.cell_to_local(wps[ahead[i]].cell)) < reach:
+            reach -= math.dist(prev, self.frame.cell_to_local(wps[ahead[i]].cell))
+            prev, i = self.frame.cell_to_local(wps[ahead[i]].cell), i + 1
+        moved = {}
+        cell = self._hold_cell(prev, wps[ahead[i]].cell, reach)
+        if cell != wps[ahead[i]].cell and i + 1 < len(ahead) and self._clear(cell_centre(cell), wps[ahead[i + 1]].cell):
+            moved[ahead[i]] = cell
+        wait = min(self.opts.hold_max_s, max(self.opts.hold_min_s, 3 * self._slowest_upload_s()))
+        spec = MissionSpec(self.frame, self._geo(), self.vehicle)
+        return with_holds(spec, self.mission, {q: wait for q in ahead[i:i + 2]}, moved), ""
+
+    def _hold_cell(self, start: tuple[float, float], target: Cell, reach: float) -> Cell:
+        """The first planned cell at least ``reach`` metres along the straight way ``start`` -> ``target``."""
+        goal = self.frame.cell_to_local(target)
+        straight = math.dist(start, goal)
+        for step in self._leg:
+            p = self.frame.cell_to_local(step.cell)
+            on_the_way = math.dist(start, p) + math.dist(p, goal) <= straight + 0.1
+            if on_the_way and step.cell != target and math.dist(start, p) >= reach:
+                return step.cell
+        return target
+
+    def _typical_upload_s(self) -> float:
+        ups = sorted(self._upload_vehicle_s)
+        return ups[len(ups) // 2] if ups else 2.0
+
+    def _slowest_upload_s(self) -> float:
+        """Vehicle seconds the slowest recent upload took (a sped-up simulation makes this large)."""
+        return max(self._upload_vehicle_s, default=2.0)
+
+    async def _stop_guided(self, why: str) -> None:
+        """Stop the vehicle where it is: GUIDED holds position on ArduSub (until told otherwise)."""
         await self.link.set_mode(GUIDED)
-        self.events.emit("hold", at=_pose_list(self.telemetry.pose), why="the plan turns away from the mission")
+        self.events.emit("hold", at=_pose_list(self.telemetry.pose), how="guided", why=why)
         start = self._vehicle_time()
         await self._wait_for(lambda: not self._moving() or self._vehicle_time() - start > 5.0, 30.0,
                              "the vehicle did not stop")
@@ -542,16 +662,20 @@ class Agent:
                          energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg",
                          plan_ms=round(self._plan_ms, 1))
 
-    async def _upload(self, leg: list[Step], end_state: EpsilonStarPlus, join: int | None) -> None:
+    async def _upload(self, leg: list[Step], end_state: EpsilonStarPlus, join: Join | None) -> None:
         """Upload leg + fail-safe tail, and make the vehicle fly it.
 
         ``join`` is None for a vehicle at rest: the mission starts at item 2 (from the committed
-        cell's centre if the vehicle is not on it) and MISSION_SET_CURRENT starts it. Otherwise
-        the mission starts with the leg's waypoint ``join``, the one the vehicle is flying to,
-        padded to the item number it has now: whether the autopilot keeps flying its current
-        command or takes the new one, and whether it reaches that waypoint during the upload
-        or after, it goes on along the plan. No MISSION_SET_CURRENT is sent: it would race.
+        cell's centre if the vehicle is not on it) and MISSION_SET_CURRENT starts it. A vehicle
+        waiting at a hold point gets the new mission from the item it waits on, whose first two
+        waypoints are the hold point itself: whether it still waits when the upload lands or has
+        just gone on to the next item, it starts from where it is. Otherwise the mission starts
+        with the leg's waypoint ``join``, the one the vehicle is flying to, padded to the item
+        number it has now: whether the autopilot keeps flying its current command or takes the
+        new one, and whether it reaches that waypoint during the upload or after, it goes on
+        along the plan. No MISSION_SET_CURRENT is sent then: it would race.
         """
+        held, self._held = self._held, None
         spec = MissionSpec(self.frame, self._geo(), self.vehicle)
         if join is None:
             start = self.planner.position
@@ -559,32 +683,41 @@ class Agent:
             if not self._near(self.telemetry.pose, start, 0.1):
                 points.insert(0, Waypoint(start, leg[0].segment))
                 start = self._vehicle_cell()  # the way back to the plan starts where the vehicle is
+            route = self._with_clearance([Waypoint(start, "coverage")] + points)[1:]
             first_seq = 2
+            if held is not None:
+                route = [Waypoint(held.cell, route[0].segment)] * 2 + route
+                first_seq = held.seq
         else:
-            start = leg[join].cell
-            points = [Waypoint(s.cell, s.segment) for s in leg[join:]]
-            first_seq = self.telemetry.mission_seq or 2
+            points = [Waypoint(s.cell, s.segment) for s in leg[join.index:]]
+            route = points[:1] + self._with_clearance(points)[1:]
+            first_seq = join.seq
         last = leg[-1].cell
         tail = [Waypoint(c, "retreat", True) for c in ([] if last == self.frame.dock else end_state.home_path(last)[1:])]
-        route = self._with_clearance([Waypoint(start, "coverage")] + points)[1:] if join is None else \
-            points[:1] + self._with_clearance(points)[1:]
         mission = build_mission(spec, route, self._with_clearance([points[-1]] + tail)[1:], first_seq)
+        sent = await self._send(mission)
+        first = min(mission.waypoints)
+        if join is None and (held is None or self._still_waiting(held)):
+            # (a vehicle that was waiting has already taken the new mission up at the item it
+            # waited on, unless its autopilot finishes the wait first: then this starts it)
+            await self.missions.set_current(first)
+        await self._command_speed(mission.waypoints[first].segment)
+        self.events.emit("upload", leg_steps=len(leg), tail=len(tail), first_seq=first, in_flight=join is not None,
+                         from_hold=held is not None, **sent)
+        await self._ensure_auto_armed()
+
+    async def _send(self, mission: Mission) -> dict:
+        """Upload ``mission`` (verified by read-back) and make it the one the agent believes in."""
         t0, vt0, resends = time.monotonic(), self._vehicle_time(), self.missions.stats.resends
         await self.missions.upload(mission.items)
         self.stats.uploads += 1
-        upload_ms = round((time.monotonic() - t0) * 1000, 1)
-        upload_vehicle_s = round(self._vehicle_time() - vt0, 2)
+        vehicle_s = self._vehicle_time() - vt0
+        self._upload_vehicle_s.append(vehicle_s)
         self.mission = mission
         if self.on_upload:
             self.on_upload(mission)
-        first = min(mission.waypoints)
-        if join is None:
-            await self.missions.set_current(first)
-        await self._command_speed(mission.waypoints[first].segment)
-        self.events.emit("upload", items=len(mission.items), leg_steps=len(leg), tail=len(tail),
-                         first_seq=first, in_flight=join is not None, ms=upload_ms, vehicle_s=upload_vehicle_s,
-                         resends=self.missions.stats.resends - resends)
-        await self._ensure_auto_armed()
+        return {"items": len(mission.items), "ms": round((time.monotonic() - t0) * 1000, 1),
+                "vehicle_s": round(vehicle_s, 2), "resends": self.missions.stats.resends - resends}
 
     async def _command_speed(self, segment: str) -> None:
         """Set the leg's speed now: a DO_CHANGE_SPEED item before the current one is skipped.
@@ -613,9 +746,10 @@ class Agent:
 
     def _clear_from_here(self, cell: Cell) -> bool:
         pose = self.telemetry.pose
-        if pose is None:
-            return True
-        here = self.frame.local_to_grid(pose.north, pose.east)
+        return pose is None or self._clear(self.frame.local_to_grid(pose.north, pose.east), cell)
+
+    def _clear(self, here: tuple[float, float], cell: Cell) -> bool:
+        """Does the straight way from ``here`` (grid coordinates) to ``cell`` keep the clearance?"""
         margin = self.opts.clearance_m / self.frame.cell_m
         return clearance(self.planner.grid.blocked, here, cell_centre(cell), margin) >= margin
 

@@ -14,7 +14,7 @@ replaces the mission before the vehicle reaches the tail while all is well.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Iterable, Sequence
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -32,6 +32,7 @@ class Waypoint:
     cell: Cell
     segment: str
     tail: bool = False  # part of the fail-safe way home, not of the planned leg
+    hold_s: float = 0.0  # wait this long on arrival (NAV_WAYPOINT param1): a hold point
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,8 @@ def merge_collinear(points: Sequence[Waypoint]) -> list[Waypoint]:
     """
     out: list[Waypoint] = []
     for p in points:
-        if len(out) >= 2 and _collinear(out[-2], out[-1], p) and out[-1].segment == p.segment:
+        if len(out) >= 2 and _collinear(out[-2], out[-1], p) and out[-1].segment == p.segment \
+                and not out[-1].hold_s:
             out[-1] = p
         else:
             out.append(p)
@@ -114,7 +116,25 @@ def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Way
             items.append(_speed_item(len(items), wanted))
             speed = wanted
         waypoints[len(items)] = p
-        items.append(_waypoint_item(spec, len(items), p.cell))
+        items.append(_waypoint_item(spec, len(items), p.cell, p.hold_s))
+    return Mission(items, waypoints)
+
+
+def with_holds(spec: MissionSpec, mission: Mission, waits: dict[int, float],
+               moved: dict[int, Cell] | None = None) -> Mission:
+    """The same mission item for item, with waits at some waypoints and some waypoints moved.
+
+    Keeping every item number is the point: a vehicle that takes it up in flight keeps its
+    own item number, and whatever that number is (MISSION_CURRENT may lag a step behind),
+    the item still means the waypoint it was flying to.
+    """
+    items, waypoints = list(mission.items), dict(mission.waypoints)
+    for seq, cell in (moved or {}).items():
+        waypoints[seq] = replace(waypoints[seq], cell=cell)
+        items[seq] = _waypoint_item(spec, seq, cell, items[seq].param1)
+    for seq, wait in waits.items():
+        waypoints[seq] = replace(waypoints[seq], hold_s=wait)
+        items[seq] = replace(items[seq], param1=float(wait))
     return Mission(items, waypoints)
 
 
@@ -129,10 +149,10 @@ def _speed_item(seq: int, speed: float) -> MissionItem:
                  frame=mavlink.MAV_FRAME_MISSION)
 
 
-def _waypoint_item(spec: MissionSpec, seq: int, cell: Cell) -> MissionItem:
+def _waypoint_item(spec: MissionSpec, seq: int, cell: Cell, hold_s: float = 0.0) -> MissionItem:
     lat, lon = spec.geo.to_global(*spec.grid.cell_to_local(cell))
     return _item(seq, mavlink.MAV_CMD_NAV_WAYPOINT, x=_e7(lat), y=_e7(lon), z=-abs(spec.vehicle.depth_m),
-                 frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+                 frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, p1=float(hold_s))
 
 
 def _item(seq: int, command: int, *, frame: int, p1: float = 0.0, p2: float = 0.0, p3: float = 0.0,

@@ -108,8 +108,18 @@ def _cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
                           timeout=timeout)
 
 
-def test_killed_agent_leaves_a_mission_that_brings_the_vehicle_home(tmp_path):
-    """SIGKILL the agent mid-leg: the fail-safe tail flies the vehicle to the dock by itself."""
+def _holding(run: Path) -> bool:
+    """Has the agent put the vehicle on a hold point (a hold that is a mission, not GUIDED)?"""
+    try:
+        return any(e["event"] == "hold" and "cell" in e for e in read_events(run / "events.jsonl"))
+    except (OSError, ValueError):
+        return False
+
+
+@pytest.mark.parametrize("moment", ["mid-leg", "hold"])
+def test_killed_agent_leaves_a_mission_that_brings_the_vehicle_home(tmp_path, moment):
+    """SIGKILL the agent mid-leg, or the moment it has sent the vehicle to a hold point: the
+    fail-safe tail (after the hold point's wait) flies the vehicle to the dock by itself."""
     from sim import BatteryConfig, EmulatorConfig
     from sim.process import EmulatorProcess
 
@@ -123,7 +133,7 @@ def test_killed_agent_leaves_a_mission_that_brings_the_vehicle_home(tmp_path):
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
-        while emu.truth().distance_m < 6.0:  # well into the first coverage leg
+        while not (_holding(tmp_path / "run") if moment == "hold" else emu.truth().distance_m > 6.0):
             assert agent.poll() is None, agent.communicate()[1]
             assert time.monotonic() < deadline, "the agent never got the vehicle moving"
             time.sleep(0.02)
@@ -143,7 +153,8 @@ def test_killed_agent_leaves_a_mission_that_brings_the_vehicle_home(tmp_path):
     assert not truth.ran_flat and truth.battery_pct > 5.0
     events = list(read_events(tmp_path / "run" / "events.jsonl"))  # readable up to the kill
     assert any(e["event"] == "upload" for e in events)
-    assert mavutil.mavlink_connection(str(tmp_path / "run" / "mission.tlog")).recv_match(type="HEARTBEAT")
+    if moment == "mid-leg":  # (a kill in the first half second may come before the first tlog flush)
+        assert mavutil.mavlink_connection(str(tmp_path / "run" / "mission.tlog")).recv_match(type="HEARTBEAT")
 
 
 @pytest.mark.parametrize("connect, needle", [
