@@ -25,6 +25,8 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
+import numpy as np
+
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .battery import EnergyEstimator
@@ -161,6 +163,7 @@ class Agent:
         self._last_pose: Pose | None = None
         self._last_pct: float | None = None
         self._odo_at_commit = 0.0
+        self._track: deque[tuple[float, float]] = deque(maxlen=4096)  # poses since the last commit
         self._plan_ms = 0.0
         self._link_down = False
         self._swept = False
@@ -271,6 +274,7 @@ class Agent:
             else:
                 self.stats.travel_m += d
         self._last_pose = pose
+        self._track.append((pose.north, pose.east))
         self._pose_event.set()
 
     def _on_battery(self) -> None:
@@ -343,28 +347,41 @@ class Agent:
                 await self._replan(force=True)
 
     def _commit_reached(self) -> bool:
-        """Commit every planned step up to the furthest one the vehicle is now at; True if any.
+        """Commit every planned step up to the furthest one the vehicle has passed; True if any.
 
-        Looking ahead (not just at the next step) matters: while a mission is being uploaded
-        the vehicle keeps flying, and it may pass a planned cell between two pose samples.
+        Passed, not "is at": while a mission is being uploaded (slowly, on a lossy link) the
+        vehicle keeps flying and may pass several planned cells before the agent looks again,
+        so the track since the last commit is searched. Steps further along the plan than the
+        vehicle can have flown since then are not considered.
         """
-        pose = self.telemetry.pose
         travelled = self.stats.coverage_m + self.stats.travel_m - self._odo_at_commit
         budget = travelled + self.opts.reach_m + 0.5 * self.frame.cell_m
-        reached, along, prev = -1, 0.0, self.planner.position
-        for i, step in enumerate(self._leg):
+        cells, along, prev = [], 0.0, self.planner.position
+        for step in self._leg:
             along += math.dist(prev, step.cell) * self.frame.cell_m
             prev = step.cell
             if along > budget:  # the vehicle cannot have flown this far yet
                 break
-            if self._near(pose, step.cell):
-                reached = i
-        if reached < 0:
+            cells.append(self.frame.cell_to_local(step.cell))
+        if not cells or not self._track:
             return False
-        for _ in range(reached + 1):
+        track, planned = np.asarray(self._track), np.asarray(cells)
+        gap = np.hypot(planned[:, None, 0] - track[None, :, 0], planned[:, None, 1] - track[None, :, 1]).min(axis=1)
+        passed = np.flatnonzero(gap <= self.opts.reach_m)
+        if not passed.size:
+            return False
+        for _ in range(int(passed[-1]) + 1):
             self._adopt()
         self._odo_at_commit = self.stats.coverage_m + self.stats.travel_m
+        self._forget_track()
         return True
+
+    def _forget_track(self) -> None:
+        """Keep only the latest pose: what came before is accounted for."""
+        last = self._track[-1] if self._track else None
+        self._track.clear()
+        if last is not None:
+            self._track.append(last)
 
     def _adopt(self) -> None:
         """Make the next planned step the committed state, with everything seen since."""
@@ -697,11 +714,13 @@ class Agent:
         mission = build_mission(spec, route, self._with_clearance([points[-1]] + tail)[1:], first_seq)
         sent = await self._send(mission)
         first = min(mission.waypoints)
+        if join is None:
+            self._forget_track()  # it starts from where it is now
         if join is None and (held is None or self._still_waiting(held)):
             # (a vehicle that was waiting has already taken the new mission up at the item it
             # waited on, unless its autopilot finishes the wait first: then this starts it)
             await self.missions.set_current(first)
-        await self._command_speed(mission.waypoints[first].segment)
+        await self._command_speed(mission)
         self.events.emit("upload", leg_steps=len(leg), tail=len(tail), first_seq=first, in_flight=join is not None,
                          from_hold=held is not None, **sent)
         await self._ensure_auto_armed()
@@ -719,13 +738,25 @@ class Agent:
         return {"items": len(mission.items), "ms": round((time.monotonic() - t0) * 1000, 1),
                 "vehicle_s": round(vehicle_s, 2), "resends": self.missions.stats.resends - resends}
 
-    async def _command_speed(self, segment: str) -> None:
-        """Set the leg's speed now: a DO_CHANGE_SPEED item before the current one is skipped.
+    async def _command_speed(self, mission: Mission) -> None:
+        """Set the speed of the segment the vehicle is on now: a DO_CHANGE_SPEED item before
+        the current one is skipped, and the vehicle may have run a speed item of the previous
+        mission (its fail-safe tail's), so what was last commanded is no guide.
 
-        Sent after every upload: the vehicle may have run a speed item of the previous mission
-        (its fail-safe tail's), so what we last commanded is no guide to what it flies at.
+        "Now" is read again after the command: a vehicle that passed a speed item meanwhile
+        (it flies on during an upload) would otherwise cruise home at coverage speed.
         """
-        await self.link.command_long(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, self.vehicle.speed_for(segment), -1, 0, 0, 0, 0)
+        for _ in range(3):
+            segment = self._current_segment(mission)
+            await self.link.command_long(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, self.vehicle.speed_for(segment),
+                                         -1, 0, 0, 0, 0)
+            if self._current_segment(mission) == segment:
+                return
+
+    def _current_segment(self, mission: Mission) -> str:
+        seq = self.telemetry.mission_seq or 0
+        later = [q for q in mission.waypoints if q >= seq]
+        return mission.waypoints[min(later) if later else max(mission.waypoints)].segment
 
     def _with_clearance(self, points: list[Waypoint]) -> list[Waypoint]:
         """Replace legs that pass too close to an obstacle by detours that keep the margin."""
@@ -796,6 +827,7 @@ class Agent:
             return b is not None and b.remaining_pct is not None and b.remaining_pct >= self.opts.full_pct
 
         await self._wait_for(charged, 1e9, "battery full")
+        self._forget_track()
         self.planner.recharge()
         self.planner.set_energy_left(self.energy.energy_left(self.planner.energy_left))
         if self.on_progress:
