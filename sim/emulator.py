@@ -93,6 +93,7 @@ class Truth:
     mission_complete: bool
     distance_m: float
     path: tuple[tuple[float, float, float], ...]  # (sim time, north, east)
+    min_battery_pct: float = 100.0  # the lowest true charge of the whole run (faults never touch it)
 
     @property
     def position(self) -> tuple[float, float]:
@@ -137,6 +138,7 @@ class Emulator:
         self.ran_flat = False
         self.collisions = 0
         self.distance_m = 0.0
+        self.min_battery_pct = self.battery.percent
         self._in_contact = False
         self._path: list[tuple[float, float, float]] = [(0.0, n0, e0)]
         self._next_sample = cfg.path_sample_s
@@ -326,6 +328,7 @@ class Emulator:
         at_dock = math.hypot(s.north, s.east) <= self.battery.cfg.dock_radius_m
         holding = s.speed < 0.05
         self.battery.step(dt, s.speed if powered else 0.0, True, at_dock and (not self.armed or holding))
+        self.min_battery_pct = min(self.min_battery_pct, self.battery.percent)
         if self.battery.flat and not self.ran_flat:
             self._run_flat()
         if powered and self.mode_name == "AUTO" and self.navigator.started:
@@ -407,7 +410,7 @@ class Emulator:
                      self.world.frame.local_to_cell(s.north, s.east), s.speed, self.battery.energy_j,
                      self.battery.percent, self.battery.charging, self.collisions, self.ran_flat,
                      self.mode_name, self.armed, tuple(self.mission.items), self.navigator.current_seq,
-                     self.navigator.complete, self.distance_m, tuple(self._path))
+                     self.navigator.complete, self.distance_m, tuple(self._path), self.min_battery_pct)
 
     def _home_item(self) -> MissionItem:
         lat, lon = self.home

@@ -22,15 +22,19 @@ class FaultConfig:
     outages: tuple[tuple[float, float], ...] = ()  # (start_s, end_s): nothing gets through
     sensor_dropout: float = 0.0  # probability one range reading is missing
     range_noise_m: float = 0.0  # Gaussian sigma added to range readings that saw something
+    range_spike: float = 0.0  # probability a range reading is wrong: a phantom echo or a missed obstacle
     battery_noise: float = 0.0  # Gaussian sigma, as a fraction of the true value, on V/I/%
     battery_freeze_after_s: float | None = None  # battery readings stop changing after this
+    battery_freeze_for_s: float | None = None  # ... and start again this much later (None: never)
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("loss_in", "loss_out", "duplicate", "reorder", "sensor_dropout"):
+        for name in ("loss_in", "loss_out", "duplicate", "reorder", "sensor_dropout", "range_spike"):
             p = getattr(self, name)
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"fault {name} must be a probability in [0, 1], got {p}")
+        if self.battery_freeze_for_s is not None and not self.battery_freeze_for_s > 0:
+            raise ValueError(f"fault battery_freeze_for_s must be positive, got {self.battery_freeze_for_s}")
         object.__setattr__(self, "outages", tuple(tuple(w) for w in self.outages))
 
     @property
@@ -40,6 +44,13 @@ class FaultConfig:
 
     def in_outage(self, t: float) -> bool:
         return any(start <= t < end for start, end in self.outages)
+
+    def battery_frozen(self, t: float) -> bool:
+        """Is the battery gauge stuck at simulated time ``t``?"""
+        start = self.battery_freeze_after_s
+        if start is None or t < start:
+            return False
+        return self.battery_freeze_for_s is None or t < start + self.battery_freeze_for_s
 
 
 @dataclass

@@ -81,25 +81,36 @@ class Telemetry:
         return [self._ranges[b] for b in bearings]
 
     def _reading_cm(self, true_m: float) -> int | None:
-        """A reported horizontal range: noise, drop-out (None), or max+1 for nothing seen."""
-        f = self.emu.cfg.faults
-        max_cm = int(round(self.emu.cfg.sonar_range_m * 100))
+        """A reported horizontal range: drop-out (None), spike, noise, or max+1 for nothing seen.
+
+        A drop-out is "unknown" (None: UINT16_MAX in OBSTACLE_DISTANCE, no DISTANCE_SENSOR),
+        never "nothing within range". A spike is either a phantom echo (anywhere short of the
+        truth: a fish, a bubble, a multipath return) or a missed obstacle (max+1 where there is
+        one), half and half. A noisy echo stays an echo: it never reads max range or beyond.
+        """
+        f, max_m = self.emu.cfg.faults, self.emu.cfg.sonar_range_m
+        max_cm = int(round(max_m * 100))
         if f.sensor_dropout and self.rng.random() < f.sensor_dropout:
             return None
-        if true_m >= self.emu.cfg.sonar_range_m - 1e-9:
+        if f.range_spike and self.rng.random() < f.range_spike:
+            if self.rng.random() < 0.5:
+                return max_cm + 1
+            return int(round(self.rng.uniform(MIN_RANGE_CM / 100, min(true_m, max_m)) * 100))
+        if true_m >= max_m - 1e-9:
             return max_cm + 1
         if f.range_noise_m:
-            true_m = min(max(true_m + self.rng.gauss(0.0, f.range_noise_m), 0.0), self.emu.cfg.sonar_range_m)
+            true_m = min(max(true_m + self.rng.gauss(0.0, f.range_noise_m), 0.0), max_m - 0.01)
         return int(round(true_m * 100))
 
     def _battery_reading(self) -> tuple[float, float, float]:
         """(volts, amps, percent) as the gauge reports them."""
         e, f = self.emu, self.emu.cfg.faults
         b = e.battery
-        if f.battery_freeze_after_s is not None and e.sim_time >= f.battery_freeze_after_s:
+        if f.battery_frozen(e.sim_time):
             if self._frozen_batt is None:
                 self._frozen_batt = (b.voltage, b.current_a, b.percent)
             return self._frozen_batt
+        self._frozen_batt = None
         v, i, pct = b.voltage, b.current_a, b.percent
         if f.battery_noise:
             g = self.rng.gauss

@@ -124,6 +124,7 @@ async def simulate(cfg: Config, world: GridMap, out: Outputs, speedup: float, ch
     summary = summarise(agent, stats, world, {
         "collisions": truth.collisions, "ran_flat": truth.ran_flat,
         "final_cell": list(truth.cell), "final_battery_pct": round(truth.battery_pct, 2),
+        "true_min_battery_pct": round(truth.min_battery_pct, 2),
         "armed_at_end": truth.armed, "sim_time_s": round(truth.sim_time, 1),
         "speedup": speedup, "wall_s": round(time.monotonic() - t0, 3),
     })
