@@ -8,10 +8,11 @@ the same obstacles an emulator run does.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections import Counter
 from typing import Callable, Iterable
 
 from .geometry import Cell, GridFrame
-from .sweep import cast_rays, sweep_cells
+from .sweep import cast_rays, sweep_evidence
 from .telemetry import Pose, RangeReading
 from .world import GridMap
 
@@ -36,11 +37,19 @@ def readings_to_cells(
     same instant and range limit (one sweep) are placed once and traced together.
     ``tolerance_m`` absorbs centimetre quantisation and pose error (see
     :func:`geometry.ray_cells`). Cells off the grid are left out: the grid is the whole world
-    the planner knows. Where readings disagree, the obstacle wins.
+    the planner knows.
+
+    Where beams disagree about a cell, they are weighed (:func:`sweep.sweep_evidence`): the
+    cell is an obstacle if the echoes blaming it outweigh the beams that passed through it,
+    and free only if no echo blames it; a tie leaves it unknown, which the planner treats as
+    blocked. A single echo is believed: an obstacle seen by one beam is an obstacle. But a
+    short echo (range noise beyond the tolerance, a spurious echo) lands on a free cell the
+    other beams of the sweep see through; since the planner's obstacles are permanent, letting
+    it win would wall off free water for good (around the dock, it boxed the vehicle in).
     """
     rows, cols = shape
-    free: set[Cell] = set()
-    hits: set[Cell] = set()
+    passes: Counter = Counter()
+    blames: Counter = Counter()
     groups: dict[tuple[float, float, bool], list[RangeReading]] = {}
     for r in readings:
         groups.setdefault((r.t, r.max_m, r.relative), []).append(r)
@@ -51,13 +60,15 @@ def readings_to_cells(
         pose, bearing0 = placed
         offset = bearing0 - group[0].bearing_deg
         origin = frame.local_to_grid(pose.north, pose.east)
-        f, h = sweep_cells(origin, [r.bearing_deg + offset for r in group],
-                           [r.distance_m / frame.cell_m for r in group], group[0].max_m / frame.cell_m,
-                           tolerance_m / frame.cell_m)
-        free |= f
-        hits |= h
+        ev = sweep_evidence(origin, [r.bearing_deg + offset for r in group],
+                            [r.distance_m / frame.cell_m for r in group], group[0].max_m / frame.cell_m,
+                            tolerance_m / frame.cell_m)
+        passes.update(ev.passes)
+        blames.update(ev.blames)
     inside = lambda c: 0 <= c[0] < rows and 0 <= c[1] < cols  # noqa: E731
-    return Observation(frozenset(c for c in free - hits if inside(c)), frozenset(c for c in hits if inside(c)))
+    obstacles = frozenset(c for c, w in blames.items() if w > passes[c] and inside(c))
+    free = frozenset(c for c in passes if c not in blames and inside(c))
+    return Observation(free, obstacles)
 
 
 @dataclass(frozen=True)

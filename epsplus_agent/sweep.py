@@ -8,8 +8,9 @@ as one row of an array, so a sweep costs about a tenth of that. The rules are ex
 """
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import dataclass
 
+import numpy as np
 
 
 def _pieces(origin, bearings, lengths):
@@ -72,15 +73,23 @@ def cast_rays(blocked: np.ndarray, origin: tuple[float, float], bearings, max_ra
     return dist
 
 
-def sweep_cells(origin: tuple[float, float], bearings, distances, max_range: float,
-                tolerance: float = 1e-6) -> tuple[set, set]:
-    """Cells seen free and cells hit by a sweep of readings (grid units).
+@dataclass(frozen=True)
+class SweepEvidence:
+    """What each beam of a sweep says about each cell, before any two beams are reconciled.
 
-    The rules of :func:`geometry.ray_cells`, for every ray at once: free cells are entered more
-    than ``tolerance`` before the echo; the hit is the cell entered at the one crossing within
-    ``tolerance`` of the echo (the cell at ``distance + tolerance`` if none); two such crossings
-    make the echo ambiguous and claim no obstacle.
+    ``passes[c]``: beams that went through ``c`` clearly before their echo (or saw nothing);
+    ``blames[c]``: beams whose echo came from ``c``, at ``c``'s boundary within the tolerance
+    (*consistent*, weight 1) or in its middle (*stray*, weight ``stray_weight``: whole-cell
+    obstacles echo at a boundary, so such an echo is noise beyond the tolerance, a spurious
+    echo or a pose error).
     """
+
+    passes: dict
+    blames: dict
+
+
+def _classify(origin, bearings, distances, max_range: float, tolerance: float):
+    """Per ray and piece: seen free; per ray: the piece blamed (if any) and whether consistent."""
     d = np.asarray(distances, dtype=float)
     echo = d < max_range - 1e-9
     reach = np.where(echo, d + tolerance, float(max_range))
@@ -94,7 +103,48 @@ def sweep_cells(origin: tuple[float, float], bearings, distances, max_range: flo
     last_valid = valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1)
     hit_index = np.where(count == 1, np.argmax(near, axis=1), last_valid)
     has_hit = echo & (count <= 1)
-    r = np.arange(len(d))
-    hits = set(zip(rows[r[has_hit], hit_index[has_hit]].tolist(), cols[r[has_hit], hit_index[has_hit]].tolist()))
+    ray = np.arange(len(d))
+    return rows, cols, seen, has_hit, rows[ray, hit_index], cols[ray, hit_index], count == 1
+
+
+def sweep_cells(origin: tuple[float, float], bearings, distances, max_range: float,
+                tolerance: float = 1e-6) -> tuple[set, set]:
+    """Cells seen free and cells hit by a sweep of readings (grid units), where the obstacle wins.
+
+    The rules of :func:`geometry.ray_cells`, for every ray at once: free cells are entered more
+    than ``tolerance`` before the echo; the hit is the cell entered at the one crossing within
+    ``tolerance`` of the echo (the cell at ``distance + tolerance`` if none); two such crossings
+    make the echo ambiguous and claim no obstacle. Right for exact readings (the offline
+    harness); noisy ones are weighed against each other with :func:`sweep_evidence`.
+    """
+    rows, cols, seen, has_hit, hr, hc, _consistent = _classify(origin, bearings, distances, max_range, tolerance)
+    hits = set(zip(hr[has_hit].tolist(), hc[has_hit].tolist()))
     free = set(zip(rows[seen].tolist(), cols[seen].tolist())) - hits
     return free, hits
+
+
+def sweep_evidence(origin: tuple[float, float], bearings, distances, max_range: float,
+                   tolerance: float = 1e-6, stray_weight: float = 0.5) -> SweepEvidence:
+    """Per-cell counts of a sweep (grid units), cell by cell as :func:`sweep_cells` sees them.
+
+    A ray passes each cell it entered more than ``tolerance`` before its echo (every cell it
+    crossed, if it saw nothing), except the one it blames; it blames the cell entered at the one
+    crossing within ``tolerance`` of the echo (weight 1), or else, a stray echo, the cell at
+    ``distance + tolerance`` (weight ``stray_weight``); an ambiguous echo blames nothing.
+    """
+    rows, cols, seen, has_hit, hr, hc, consistent = _classify(origin, bearings, distances, max_range, tolerance)
+    # a ray does not pass the cell its echo came from (a stray echo's cell is entered before d - tolerance)
+    seen &= ~(has_hit[:, None] & (rows == hr[:, None]) & (cols == hc[:, None]))
+    blames: dict = {}
+    for cell, w in zip(zip(hr[has_hit].tolist(), hc[has_hit].tolist()),
+                       np.where(consistent, 1.0, stray_weight)[has_hit].tolist()):
+        blames[cell] = blames.get(cell, 0.0) + w
+    # each ray passes a cell once, however many (zero-length-separated) pieces it has there
+    r0, c0 = int(rows.min(initial=0)), int(cols.min(initial=0))
+    span_c = int(cols.max(initial=0)) - c0 + 1
+    key = (rows - r0) * span_c + (cols - c0)
+    cells = int(key.max(initial=0)) + 1
+    per_ray = np.unique((np.arange(len(rows))[:, None] * cells + key)[seen]) % cells
+    got, n = np.unique(per_ray, return_counts=True)
+    passes = {(int(k // span_c) + r0, int(k % span_c) + c0): int(m) for k, m in zip(got.tolist(), n.tolist())}
+    return SweepEvidence(passes, blames)
