@@ -2,15 +2,22 @@
 
 The planner counts energy in model units (E0 = a full battery; so much per metre covered or
 travelled). The vehicle reports a percentage (and on ArduPilot the energy consumed). This
-module turns readings into model units, learns what a metre really costs, and hands the
-planner a figure it can plan with:
+module turns readings into model units, learns what a metre and a second really cost, and
+hands the planner a figure it can plan with:
 
-    planner energy = min(model estimate, measured units / learned cost ratio)
+    planner energy = min(model estimate, (last good reading - drain since) / learned cost ratio)
 
 Dividing by the cost ratio matters: if a metre costs 20 % more than the model says, the
 energy left buys 20 % fewer model metres, and the retreat test must know that. A reading
 that would let the vehicle go *further* than the model allows is never used; a reading that
 freezes or jumps is flagged and the model carries on alone.
+
+"The model" is not only the planner's cost per metre: a vehicle also drains while it holds,
+turns and waits for uploads, which the planner never counts (on the emulator that is about a
+third more than the metres). So a reading is taken as true when it first shows its value, and
+everything since is paid from it: per metre at the learned cost, or per second at the learned
+drain rate, whichever is more. A healthy gauge changes every percent, so this costs it nothing;
+a frozen one is run down from the moment it froze, not from when the freeze was noticed.
 """
 from __future__ import annotations
 
@@ -31,6 +38,26 @@ class CostFit:
     samples: int
 
 
+@dataclass(frozen=True)
+class _Mark:
+    """A reading and the odometer (metres covered, in transit) and vehicle time it came at."""
+
+    pct: float
+    coverage_m: float
+    travel_m: float
+    t: float
+
+
+def drain_per_second(model: EnergyModel, coverage_speed: float, transit_speed: float) -> float:
+    """What the model itself says a second of flight costs, at the slower of its two rates.
+
+    The planner's costs per metre at the speeds the vehicle flies them: a prior for the drain
+    rate before the battery has taught one, and a floor under it after (a held vehicle drains
+    too; on a hotel-load-dominated vehicle nearly as fast as a flying one).
+    """
+    return min(model.coverage_per_m * coverage_speed, model.travel_per_m * transit_speed)
+
+
 @dataclass
 class EnergyEstimator:
     model: EnergyModel
@@ -39,10 +66,15 @@ class EnergyEstimator:
     max_jump_pct: float = 10.0     # a change bigger than this between readings is a glitch
     min_sample_m: float = 0.5      # a battery drop over less motion than this teaches no cost per metre
     min_fit_m: float = 20.0        # metres of samples before the learned cost is used
+    drain_per_s: float = 0.0       # model units per second the vehicle drains at least (a prior)
+    min_rate_s: float = 30.0       # seconds of flight before the learned drain rate is used
     _last: BatteryReading | None = None
     _last_odo: tuple[float, float] = (0.0, 0.0)
     _unchanged_since: tuple[float, float] = (0.0, 0.0)
     _samples: list[tuple[float, float, float]] = field(default_factory=list)
+    _prev: _Mark | None = None     # the last reading taken, with its odometer and time
+    _onset: _Mark | None = None    # the last good reading, when it first showed its value
+    _drained: tuple[float, float] = (0.0, 0.0)  # (units, seconds) drained in flight, for the rate
     flags: list[str] = field(default_factory=list)
     trusted: bool = True
 
@@ -61,15 +93,21 @@ class EnergyEstimator:
         flag = None
         if prev is not None and prev.remaining_pct is not None:
             flag = self._check(prev.remaining_pct, reading.remaining_pct, coverage_m, travel_m)
+        mark = _Mark(reading.remaining_pct, coverage_m, travel_m, reading.t)
         if flag:
             self.flags.append(flag)
             self.trusted = False
-            if "jump" in flag:
-                return flag  # keep the last good reading
+            if "jump" in flag:  # keep the last good reading, at this odometer and time
+                self._prev = _Mark(prev.remaining_pct, coverage_m, travel_m, reading.t)
+                return flag
         elif prev is not None and reading.remaining_pct != prev.remaining_pct:
             self.trusted = True
+        if self._onset is None or reading.remaining_pct != self._onset.pct:
+            self._learn_rate(mark)
+            self._onset = mark
         self._learn(reading, coverage_m, travel_m)
         self._last = reading
+        self._prev = mark
         return flag
 
     def _check(self, before: float, now: float, coverage_m: float, travel_m: float) -> str | None:
@@ -87,23 +125,46 @@ class EnergyEstimator:
 
     def _charging_plausible(self, coverage_m: float, travel_m: float) -> bool:
         """A rise is charging if the vehicle has not moved since the last reading (on the dock)."""
-        return abs(coverage_m + travel_m - sum(self._last_odo)) < 0.5
+        prev = self._prev
+        if prev is None:
+            return True
+        return abs(coverage_m + travel_m - prev.coverage_m - prev.travel_m) < 0.5
 
     def _learn(self, reading: BatteryReading, coverage_m: float, travel_m: float) -> None:
+        """Cost per metre: a sample per change of reading over real motion.
+
+        Rises in flight are samples too (negative ones): a noisy gauge goes up as often as down,
+        and learning only from the drops would teach that a metre costs several times what it
+        does. Only a rise at rest is charging, which teaches nothing per metre.
+        """
         prev = self._last
         if prev is None or prev.remaining_pct is None or not self.trusted:
             self._last_odo = (coverage_m, travel_m)
             return
         used = self.units(prev.remaining_pct) - self.units(reading.remaining_pct)
+        if used == 0:
+            return
         dc, dt = coverage_m - self._last_odo[0], travel_m - self._last_odo[1]
-        if used < 0:  # charging teaches nothing per metre
-            self._last_odo = (coverage_m, travel_m)
-        elif used > 0:
-            # A drop while (nearly) standing still is hotel load, not a cost per metre: waiting
-            # on the dock would otherwise teach that a metre costs the earth.
-            if dc + dt >= self.min_sample_m:
-                self._samples.append((dc, dt, used))
-            self._last_odo = (coverage_m, travel_m)
+        # A change while (nearly) standing still is hotel load or charging, not a cost per metre:
+        # waiting on the dock would otherwise teach that a metre costs the earth.
+        if dc + dt >= self.min_sample_m:
+            self._samples.append((dc, dt, used))
+        self._last_odo = (coverage_m, travel_m)
+
+    def _learn_rate(self, mark: _Mark) -> None:
+        """Drain per second, from one change of reading to the next, holds included.
+
+        Only spans that end in a change count, so a gauge stuck at one value teaches nothing
+        (it would teach that holding costs nothing). Spans on the charger do not count: a rise
+        at rest, or a span that began full (the charger kept it there).
+        """
+        onset = self._onset
+        if onset is None or not self.trusted or mark.t <= onset.t or onset.pct >= self.full_pct:
+            return
+        if mark.pct > onset.pct and self._charging_plausible(mark.coverage_m, mark.travel_m):
+            return
+        units, seconds = self._drained
+        self._drained = (units + self.units(onset.pct) - self.units(mark.pct), seconds + mark.t - onset.t)
 
     def fit(self) -> CostFit | None:
         """Least-squares cost per metre (coverage, travel) over the drain intervals seen."""
@@ -126,11 +187,24 @@ class EnergyEstimator:
         ratios = [fit.coverage_per_m / self.model.coverage_per_m, fit.travel_per_m / self.model.travel_per_m]
         return float(min(max(1.0, *ratios), 3.0))
 
+    def drain_rate(self) -> float:
+        """Model units per second the vehicle drains in flight: learned, never below the prior."""
+        units, seconds = self._drained
+        learned = units / seconds if seconds >= self.min_rate_s else 0.0
+        return max(self.drain_per_s, learned)
+
     def energy_left(self, model_left: float) -> float:
         """The figure the planner should plan with (model units)."""
-        if not self.trusted or self._last is None or self._last.remaining_pct is None:
+        onset, now = self._onset, self._prev
+        if onset is None or now is None:
             return model_left
-        return min(model_left, self.units(self._last.remaining_pct) / self.cost_ratio())
+        ratio = self.cost_ratio()
+        per_metre = (self.model.cost(now.coverage_m - onset.coverage_m, "coverage")
+                     + self.model.cost(now.travel_m - onset.travel_m, "advance")) * ratio
+        per_second = self.drain_rate() * max(now.t - onset.t, 0.0)
+        if onset.pct >= self.full_pct and per_metre == 0:
+            per_second = 0.0  # resting on the charger: the gauge is right to stay at full
+        return min(model_left, max(self.units(onset.pct) - max(per_metre, per_second), 0.0) / ratio)
 
     def full(self) -> bool:
         """Is the battery charged (as far as the reading can tell)?"""

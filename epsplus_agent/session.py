@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from .agent import Agent, AgentError, RunStats
-from .battery import EnergyEstimator
+from .battery import EnergyEstimator, drain_per_second
 from .config import Config
 from .errors import UserError
 from .events import EventLog
@@ -81,6 +81,13 @@ def make_planner(cfg: Config, shape: tuple[int, int], dock) -> EpsilonStarPlus:
         turn_weight=sc.planner.turn_weight, restart=sc.planner.restart))
 
 
+def estimator(cfg: Config) -> EnergyEstimator:
+    """The battery's reader, with the model's own drain per second as the floor of its clock."""
+    e, v = cfg.scenario.energy, cfg.vehicle
+    return EnergyEstimator(e, full_pct=cfg.agent.full_pct,
+                           drain_per_s=drain_per_second(e, v.coverage_speed, v.transit_speed))
+
+
 class Progress:
     """A terminal line per step of progress: coverage %, trip, battery."""
 
@@ -136,7 +143,7 @@ async def fly(cfg: Config, conn_str: str, out: Outputs, world: GridMap, *, virtu
                 progress(agent)
 
         agent = Agent(link, planner, GridFrame(world.dock, world.cell_m), cfg.agent, events,
-                      EnergyEstimator(cfg.scenario.energy, full_pct=cfg.agent.full_pct), sonar, cfg.vehicle,
+                      estimator(cfg), sonar, cfg.vehicle,
                       on_progress=on_commit, on_upload=MissionArchive(out.root / "missions"))
         agent.telemetry.restore_anchor(anchor)  # a resumed agent must not take "here" for the dock
         try:

@@ -1,4 +1,6 @@
 """Energy left: model and battery together, the more pessimistic wins; faults fall back to the model."""
+import numpy as np
+
 from epsplus_agent.battery import EnergyEstimator
 from epsplus_agent.planner.energy import EnergyModel
 from epsplus_agent.telemetry import BatteryReading
@@ -45,14 +47,16 @@ def test_frozen_reading_is_flagged_and_the_model_takes_over():
     est = EnergyEstimator(EnergyModel(capacity=100.0))
     flags = feed(est, [(80, 0, 0)] + [(80, float(m), 0) for m in range(0, 30, 2)])
     assert any("frozen" in f for f in flags)
-    assert est.energy_left(95.0) == 95.0  # the frozen 80 % is no longer trusted
+    # the frozen 80 % held only when it first showed: the 28 m covered since are paid from it
+    assert est.energy_left(95.0) == 80.0 - 28.0
+    assert est.energy_left(40.0) == 40.0
 
 
 def test_jump_up_in_flight_is_ignored_and_flagged():
     est = EnergyEstimator(EnergyModel(capacity=100.0))
     flags = feed(est, [(40, 0, 0), (39, 1, 0), (95, 2, 0)])
     assert any("jumped" in f for f in flags)
-    assert est.energy_left(90.0) == 90.0  # the model carries on alone
+    assert est.energy_left(90.0) == 39.0 - 1.0  # the last good reading, less the metre since
 
 
 def test_sudden_drop_is_believed():
@@ -60,3 +64,32 @@ def test_sudden_drop_is_believed():
     est = EnergyEstimator(EnergyModel(capacity=100.0))
     feed(est, [(76, 0, 0), (75, 1, 0), (20, 40, 0), (19, 41, 0)])
     assert est.energy_left(70.0) <= 20.0
+
+
+def test_a_noisy_gauge_does_not_make_metres_look_dearer():
+    """Zero-mean noise on the percentage: learning only from the drops taught a 3x cost (8 trips, not 3)."""
+    rng = np.random.default_rng(5)
+    est = EnergyEstimator(EnergyModel(capacity=100.0, coverage_per_m=1.0, travel_per_m=0.5))
+    for k in range(400):  # 0.5 m of coverage a reading, each costing 0.5 %, read with 3 % noise
+        cov = 0.5 * k
+        est.observe(reading(float(np.clip(round(100 - 0.5 * cov + rng.normal(0, 3)), 0, 100)), t=float(k)), cov, 0.0)
+    assert est.cost_ratio() < 1.3
+
+
+def test_a_frozen_gauge_is_run_down_from_when_it_froze_by_the_clock_too():
+    """Holding still drains the battery (hotel load) though no metre is flown: a frozen gauge must not hide it."""
+    est = EnergyEstimator(EnergyModel(capacity=100.0), drain_per_s=0.2)
+    for k in range(80):  # 0.5 m/s of coverage at the model's 1 unit a metre: 0.5 units a second
+        est.observe(reading(100.0 - 0.5 * k, t=float(k)), 0.5 * k, 0.0)
+    assert abs(est.drain_rate() - 0.5) < 0.01 and est.cost_ratio() == 1.0
+    for k in range(80, 120):  # then the gauge sticks at 60.5 % while the vehicle holds still for 40 s
+        est.observe(reading(60.5, t=float(k)), 39.5, 0.0)
+    assert abs(est.energy_left(90.0) - (60.5 - 40 * 0.5)) < 0.6
+    assert abs(est.drain_rate() - 0.5) < 0.01, "a stuck gauge teaches no rate"
+
+
+def test_resting_full_on_the_charger_costs_nothing():
+    est = EnergyEstimator(EnergyModel(capacity=100.0), full_pct=99.0, drain_per_s=0.5)
+    for k in range(600):  # ten minutes on the dock, kept at full
+        est.observe(reading(100.0, t=float(k)), 0.0, 0.0)
+    assert est.energy_left(100.0) == 100.0
