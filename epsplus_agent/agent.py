@@ -23,7 +23,7 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Callable
+from typing import Awaitable, Callable
 
 import numpy as np
 
@@ -163,12 +163,13 @@ class Agent:
         self._last_pose: Pose | None = None
         self._last_pct: float | None = None
         self._odo_at_commit = 0.0
-        self._track: deque[tuple[float, float]] = deque(maxlen=4096)  # poses since the last commit
+        self._track: deque[tuple[float, float, float]] = deque(maxlen=4096)  # north, east, odometer
         self._plan_ms = 0.0
         self._link_down = False
         self._swept = False
         self._unplaced: deque[list[RangeReading]] = deque(maxlen=50)
         self._swept_at: tuple[float, float, float] | None = None
+        self._overrun = False  # the last in-flight upload found the vehicle past its join point
         self._held: HoldPoint | None = None  # the vehicle waits there for the next mission
         self._upload_vehicle_s: deque[float] = deque(maxlen=8)
 
@@ -274,7 +275,7 @@ class Agent:
             else:
                 self.stats.travel_m += d
         self._last_pose = pose
-        self._track.append((pose.north, pose.east))
+        self._track.append((pose.north, pose.east, self.stats.coverage_m + self.stats.travel_m))
         self._pose_event.set()
 
     def _on_battery(self) -> None:
@@ -327,6 +328,9 @@ class Agent:
                 last_progress = self._vehicle_time()
                 if self.on_progress:
                     self.on_progress(self)
+            if self._on_tail() and self._homebound():
+                await self._come_home()
+                return
             if self._on_tail():
                 # the leg ran out before the next upload landed: the vehicle has started home on
                 # the fail-safe tail. Stop it and carry on from the last committed cell.
@@ -345,6 +349,30 @@ class Agent:
                 self.stats.recoveries += 1
                 last_progress = self._vehicle_time()
                 await self._replan(force=True)
+
+    def _homebound(self) -> bool:
+        """Is the vehicle, on its fail-safe tail, nearer the dock than the plan it left?"""
+        pose = self.telemetry.pose
+        here = (pose.north, pose.east)
+        return math.dist(here, self.frame.cell_to_local(self.frame.dock)) < \
+            math.dist(here, self.frame.cell_to_local(self.planner.position))
+
+    async def _come_home(self) -> None:
+        """Let a vehicle that is well on its way home finish it, then end the trip there.
+
+        Turning it back would spend the way home twice; the planner retreats from where it
+        stopped counting instead, as if its energy monitor had called the retreat.
+        """
+        self.stats.tail_entries += 1
+        self.events.emit("coming_home", seq=self.telemetry.mission_seq, at=list(self.planner.position),
+                         pose=_pose_list(self.telemetry.pose),
+                         why="the fail-safe tail took the vehicle past halfway home; letting it finish")
+        await self._wait_for(lambda: self._near(self.telemetry.pose, self.frame.dock) and not self._moving(),
+                             self.opts.outage_timeout_s, "the vehicle did not come home")
+        for step in self.planner.retreat_now():
+            self._account(step)
+        self._leg, self._states, self._segment = [], [], "retreat"
+        self._forget_track()
 
     def _commit_reached(self) -> bool:
         """Commit every planned step up to the furthest one the vehicle has passed; True if any.
@@ -366,14 +394,18 @@ class Agent:
         if not cells or not self._track:
             return False
         track, planned = np.asarray(self._track), np.asarray(cells)
-        gap = np.hypot(planned[:, None, 0] - track[None, :, 0], planned[:, None, 1] - track[None, :, 1]).min(axis=1)
-        passed = np.flatnonzero(gap <= self.opts.reach_m)
+        gaps = np.hypot(planned[:, None, 0] - track[None, :, 0], planned[:, None, 1] - track[None, :, 1])
+        passed = np.flatnonzero(gaps.min(axis=1) <= self.opts.reach_m)
         if not passed.size:
             return False
-        for _ in range(int(passed[-1]) + 1):
+        last = int(passed[-1])
+        for _ in range(last + 1):
             self._adopt()
-        self._odo_at_commit = self.stats.coverage_m + self.stats.travel_m
-        self._forget_track()
+        # the odometer counts on from where the vehicle passed that cell, not from now
+        closest = int(gaps[last].argmin())
+        self._odo_at_commit = float(track[closest, 2])
+        for _ in range(closest):
+            self._track.popleft()
         return True
 
     def _forget_track(self) -> None:
@@ -382,6 +414,7 @@ class Agent:
         self._track.clear()
         if last is not None:
             self._track.append(last)
+            self._odo_at_commit = last[2]
 
     def _adopt(self) -> None:
         """Make the next planned step the committed state, with everything seen since."""
@@ -456,6 +489,8 @@ class Agent:
             self._leg, self._states = leg, states
             self._pending = Observation(frozenset(), frozenset())
             await self._upload(leg, states[-1], join)
+            if self._overrun:
+                await self._replan(force=True)
         except (MissionError, LinkError, CommandError) as exc:
             if self.link.seconds_since_heartbeat < 2.0:
                 raise  # the vehicle is there and said no: that is for the operator
@@ -497,6 +532,8 @@ class Agent:
         if target.tail or not self._clear_from_here(target.cell):
             return None
         after = self.mission.waypoints[ahead[1]] if len(ahead) > 1 else None
+        if self._horizon_m(target, after) < self._upload_reach(self._slowest_upload_s(), target.segment):
+            return None  # it could be past both before the upload lands (a slow link): hold
         join = None
         for j, (a, b) in enumerate(zip(old, leg)):
             if a.cell != b.cell:
@@ -508,6 +545,14 @@ class Agent:
             elif join is not None and b.cell == after.cell:
                 return join
         return None
+
+    def _horizon_m(self, target: Waypoint, after: Waypoint | None) -> float:
+        """How far the vehicle flies before it leaves what old and new plan agree on."""
+        pose = self.telemetry.pose
+        here, at = (pose.north, pose.east), self.frame.cell_to_local(target.cell)
+        if after is None or after.tail:
+            return math.dist(here, at)
+        return math.dist(here, at) + math.dist(at, self.frame.cell_to_local(after.cell))
 
     def _plan_from_here(self) -> tuple[list[Step], list[EpsilonStarPlus]]:
         """Look ahead, committing zero-length steps (tasking the cell the vehicle is in)."""
@@ -591,7 +636,7 @@ class Agent:
         if not self._clear_from_here(wps[ahead[0]].cell):
             return None, "the way ahead is no longer clear"
         pose = self.telemetry.pose
-        reach = pose.speed * 1.5 * self._typical_upload_s() + 0.5  # metres flown before it lands
+        reach = self._upload_reach(self._typical_upload_s(), wps[ahead[0]].segment)
         prev, i = (pose.north, pose.east), 0
         while i + 1 < len(ahead) and math.dist(prev, self.frame.cell_to_local(wps[ahead[i]].cell)) < reach:
             reach -= math.dist(prev, self.frame.cell_to_local(wps[ahead[i]].cell))
@@ -614,6 +659,11 @@ class Agent:
             if on_the_way and step.cell != target and math.dist(start, p) >= reach:
                 return step.cell
         return target
+
+    def _upload_reach(self, upload_s: float, segment: str) -> float:
+        """Metres the vehicle may fly while an upload of ``upload_s`` vehicle seconds goes on."""
+        speed = max(self.telemetry.pose.speed, self.vehicle.speed_for(segment))
+        return speed * 1.5 * upload_s + 0.5
 
     def _typical_upload_s(self) -> float:
         ups = sorted(self._upload_vehicle_s)
@@ -712,7 +762,10 @@ class Agent:
         last = leg[-1].cell
         tail = [Waypoint(c, "retreat", True) for c in ([] if last == self.frame.dock else end_state.home_path(last)[1:])]
         mission = build_mission(spec, route, self._with_clearance([points[-1]] + tail)[1:], first_seq)
-        sent = await self._send(mission)
+        self._overrun = False
+        sent = await self._send(mission, None if join is None else lambda: self._check_overrun(mission))
+        if self._overrun:
+            return  # stopped in GUIDED: the caller plans again from where it is
         first = min(mission.waypoints)
         if join is None:
             self._forget_track()  # it starts from where it is now
@@ -725,10 +778,24 @@ class Agent:
                          from_hold=held is not None, **sent)
         await self._ensure_auto_armed()
 
-    async def _send(self, mission: Mission) -> dict:
+    async def _check_overrun(self, mission: Mission) -> None:
+        """Just landed in flight: is the vehicle still on the part both plans agree on?
+
+        Item numbers beyond the new mission's second waypoint mean something else in the new
+        mission than they did in the old: a vehicle that flew that far during the upload would
+        head for the wrong waypoint from where it is. Stop it at once.
+        """
+        seq = self.telemetry.mission_seq
+        firsts = sorted(mission.waypoints)[:2]
+        if seq is not None and seq > firsts[-1]:
+            self._overrun = True
+            self.events.emit("overrun", seq=seq, last_safe=firsts[-1], at=_pose_list(self.telemetry.pose))
+            await self._stop_guided("the vehicle flew past the join point during the upload")
+
+    async def _send(self, mission: Mission, on_accepted: Callable[[], Awaitable[None]] | None = None) -> dict:
         """Upload ``mission`` (verified by read-back) and make it the one the agent believes in."""
         t0, vt0, resends = time.monotonic(), self._vehicle_time(), self.missions.stats.resends
-        await self.missions.upload(mission.items)
+        await self.missions.upload(mission.items, on_accepted)
         self.stats.uploads += 1
         vehicle_s = self._vehicle_time() - vt0
         self._upload_vehicle_s.append(vehicle_s)

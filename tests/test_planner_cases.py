@@ -120,3 +120,36 @@ def test_bad_config_values_are_refused():
         PlannerConfig((5, 5), (5, 0))
     with pytest.raises(ValueError):
         PlannerConfig((5, 5), (4, 0), strategy="nope")
+
+
+@pytest.mark.parametrize("cut", [3, 9, 17, 30, 44, 61])
+def test_retreat_now_ends_the_trip_at_the_dock_and_the_coverage_goes_on(cut):
+    """A vehicle whose fail-safe mission took it home: the planner retreats from where it was,
+    on free segments, and the next trips still cover everything (advance, coverage or retreat)."""
+    from epsplus_agent.geometry import cell_centre, segment_blocked
+    from epsplus_agent.planner.sensing import SimulatedSonar
+
+    world = map_from_text("\n".join(["..........", "..##......", "..##...#..", ".......#..", "D........."]))
+    energy = EnergyModel(30.0)
+    result = run(world, energy, sensor_range_m=3.0, max_steps=cut, partial=True)
+    p = result.planner
+    if p.needs_recharge:
+        p.recharge()
+    start = p.position
+    steps = p.retreat_now()
+    cells = [start] + [s.cell for s in steps]
+    assert cells[-1] == world.dock and p.position == world.dock
+    assert all(s.segment == "retreat" and not s.covers for s in steps)
+    assert not any(segment_blocked(world.blocked, cell_centre(a), cell_centre(b)) for a, b in zip(cells, cells[1:]))
+    assert p.needs_recharge or p.done
+    sonar = SimulatedSonar(world.blocked, 3.0)
+    for _ in range(5000):
+        if p.needs_recharge:
+            p.recharge()
+        step = p.next_step()
+        if step is None:
+            break
+        obs = sonar.sense(step.cell)
+        p.observe(obs.free, obs.obstacles)
+    assert p.done and p.position == world.dock
+    assert not uncovered_reachable(world, result)

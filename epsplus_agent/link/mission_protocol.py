@@ -13,7 +13,7 @@ import asyncio
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Sequence
+from typing import Awaitable, Callable, Sequence
 
 from epsplus_agent.errors import UserError
 from epsplus_agent.link.connection import MavConnection, enum_name, mavlink, next_message
@@ -214,14 +214,21 @@ class MissionClient:
 
     # ---- public operations
 
-    async def upload(self, items: Sequence[MissionItem]) -> None:
-        """Upload, then read back and compare; retried as a whole; MissionError if it cannot."""
+    async def upload(self, items: Sequence[MissionItem],
+                     on_accepted: Callable[[], Awaitable[None]] | None = None) -> None:
+        """Upload, then read back and compare; retried as a whole; MissionError if it cannot.
+
+        ``on_accepted`` runs the moment the vehicle acknowledges (the mission is live from
+        then on), before the read-back: a vehicle in flight may need looking at right away.
+        """
         items = list(items)
         self._check_numbering(items)
         last = "no attempt made"
         for _ in range(self.timing.attempts):
             try:
                 await self._upload_once(items)
+                if on_accepted is not None:
+                    await on_accepted()
                 if self.verify:
                     why = mission_difference(items, await self._download_once(), home_item=self.home_item)
                     if why:

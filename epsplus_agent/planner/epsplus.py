@@ -446,6 +446,23 @@ class EpsilonStarPlus:
         self.plan = path[1:]
         return self._travel_step()
 
+    def retreat_now(self) -> list[Step]:
+        """Go home from here at once, on the shortest known way: the steps of the way home.
+
+        For a vehicle that is already on its way (its fail-safe mission took it home while
+        the planner was not told): the trip ends as if the energy monitor had called it.
+        """
+        if self.needs_recharge or self.done:
+            return []
+        if self.phase == "coverage":
+            self.retreat_from, self.retreat_heading = self.position, self.heading
+        path = self.vis.shortest_path(self.position, self.dock) or [self.position, self.dock]
+        self.phase, self.goal, self.plan = "retreat", None, path[1:]
+        if not self.plan:
+            self._arrive_home()
+            return [Step(self.dock, "retreat", self.energy_left, False)]
+        return [self._travel_step() for _ in range(len(self.plan))]
+
     # --- copies and saved state -----------------------------------------------------------------
     def copy(self) -> "EpsilonStarPlus":
         new = EpsilonStarPlus.__new__(EpsilonStarPlus)
