@@ -337,8 +337,10 @@ class Agent:
                 self.stats.tail_entries += 1
                 self.events.emit("tail_entered", seq=self.telemetry.mission_seq, at=list(self.planner.position))
                 await self._replan(force=True)
+                last_progress = self._vehicle_time()  # (a hold may have taken a while)
             elif moved or self._new_obstacle:
                 await self._replan()
+                last_progress = self._vehicle_time()
             elif self._vehicle_time() - last_progress > self.opts.stall_timeout_s:
                 self.events.emit("stalled", **self._situation())
                 if self.stats.recoveries >= self.opts.max_recoveries:
@@ -596,6 +598,10 @@ class Agent:
         self._held = self._waiting_at(holds)
         if self._held is None:  # it went on without waiting (the upload was slow): stop it the hard way
             await self._stop_guided("the vehicle passed its hold point")
+        elif self._held.seq > self.opts.max_padding:
+            # the next mission cannot be padded up to that item: hold it in GUIDED for that upload
+            self._held = None
+            await self._stop_guided(f"waiting at item {self.telemetry.mission_seq}, beyond max_padding")
 
     def _waiting_at(self, holds: dict[int, Waypoint]) -> HoldPoint | None:
         seq = self.telemetry.mission_seq
@@ -630,8 +636,8 @@ class Agent:
         if not self._flying():
             return None, "mission finished" if self.link.mode == AUTO else "not in AUTO"
         ahead = self._ahead()
-        if not ahead or ahead[0] > self.opts.max_padding:
-            return None, f"item {self.telemetry.mission_seq} cannot be kept"
+        if not ahead:
+            return None, "no waypoint ahead"
         wps = self.mission.waypoints
         if not self._clear_from_here(wps[ahead[0]].cell):
             return None, "the way ahead is no longer clear"
@@ -763,12 +769,12 @@ class Agent:
         tail = [Waypoint(c, "retreat", True) for c in ([] if last == self.frame.dock else end_state.home_path(last)[1:])]
         mission = build_mission(spec, route, self._with_clearance([points[-1]] + tail)[1:], first_seq)
         self._overrun = False
+        if join is None:
+            self._forget_track()  # it starts from where it is now (at rest: it moves once the upload lands)
         sent = await self._send(mission, None if join is None else lambda: self._check_overrun(mission))
         if self._overrun:
             return  # stopped in GUIDED: the caller plans again from where it is
         first = min(mission.waypoints)
-        if join is None:
-            self._forget_track()  # it starts from where it is now
         if join is None and (held is None or self._still_waiting(held)):
             # (a vehicle that was waiting has already taken the new mission up at the item it
             # waited on, unless its autopilot finishes the wait first: then this starts it)

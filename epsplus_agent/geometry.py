@@ -213,19 +213,34 @@ def ray_cells(
       that close (the ray passes near a corner) the reading cannot say which cell echoed, so
       it claims no obstacle: the cells stay unknown and other rays settle them.
 
-    A reading at max range saw nothing, so every cell it crossed is free.
+    A reading at max range saw nothing, so every cell it crossed is free. A cell whose corner
+    the ray only clips (less than :data:`MIN_CHORD` of it) is not seen free, except the
+    vehicle's own.
     """
     if distance >= max_range - 1e-9:
         pieces = segment_pieces(origin, _along(origin, bearing_deg, max_range))
-        return _distinct(cell for t0, t1, cell in pieces if (t1 - t0) * max_range > 1e-6), None
+        return _distinct(cell for i, (t0, t1, cell) in enumerate(pieces)
+                         if (t1 - t0) * max_range > 1e-6 and _crossed(i, t0, t1, max_range)), None
     reach = distance + tolerance
     pieces = segment_pieces(origin, _along(origin, bearing_deg, reach))
-    free = _distinct(cell for t0, _t1, cell in pieces if t0 * reach < distance - tolerance)
+    free = _distinct(cell for i, (t0, t1, cell) in enumerate(pieces)
+                     if t0 * reach < distance - tolerance and _crossed(i, t0, t1, reach))
     near = [i for i in range(1, len(pieces)) if abs(pieces[i][0] * reach - distance) <= tolerance]
     if len(near) > 1:
         return free, None
     hit = pieces[near[0] if near else -1][2]
     return [c for c in free if c != hit], hit
+
+
+# A beam clips the corner of a cell for a few centimetres: with the heading a degree off, the
+# beam that really ended on an obstacle's face is placed through its corner. Such clips say
+# nothing about the cell (an obstacle taken for free water is a collision): only a beam that
+# crosses this much of a cell (grid units) sees it free.
+MIN_CHORD = 0.3
+
+
+def _crossed(index: int, t0: float, t1: float, length: float) -> bool:
+    return index == 0 or (t1 - t0) * length >= MIN_CHORD
 
 
 def _along(origin: tuple[float, float], bearing_deg: float, length: float) -> tuple[float, float]:

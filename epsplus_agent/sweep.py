@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .geometry import MIN_CHORD
+
 
 def _pieces(origin, bearings, lengths):
     """Per ray: piece start/end parameters (t in [0, 1]) and the cell of each piece.
@@ -95,8 +97,11 @@ def _classify(origin, bearings, distances, max_range: float, tolerance: float):
     reach = np.where(echo, d + tolerance, float(max_range))
     t0, t1, rows, cols, valid = _pieces(origin, bearings, reach)
     start = t0 * reach[:, None]
-    seen = valid & np.where(echo[:, None], start < (d - tolerance)[:, None],
-                            (np.where(np.isfinite(t1), t1, 0.0) - t0) * reach[:, None] > 1e-6)
+    chord = (np.where(np.isfinite(t1), t1, 0.0) - t0) * reach[:, None]
+    first = np.zeros_like(valid)
+    first[:, 0] = True  # the vehicle's own cell: it is there
+    seen = valid & (first | (chord >= MIN_CHORD)) & np.where(echo[:, None], start < (d - tolerance)[:, None],
+                                                              chord > 1e-6)
     near = valid & echo[:, None] & (np.abs(start - d[:, None]) <= tolerance)
     near[:, 0] = False  # the origin's piece starts at 0, not at a crossing
     count = near.sum(axis=1)
