@@ -247,6 +247,9 @@ class Agent:
         if placed is None:
             return
         pose, bearing = placed
+        if len(sweep) == 1:  # one beam (DISTANCE_SENSOR): cheap, and no stand-in for a sweep
+            self._on_readings(sweep)
+            return
         if self._swept_at is not None:
             n, e, b = self._swept_at
             if math.hypot(pose.north - n, pose.east - e) < self.opts.resweep_m and abs((bearing - b + 180) % 360 - 180) < 10:
@@ -425,7 +428,18 @@ class Agent:
         self._account(step)
         self._segment = step.segment
         self.planner.observe(self._pending.free, self._pending.obstacles)
+        self.planner.recheck_work()
+        self._set_energy()
+
+    def _set_energy(self) -> None:
+        """The planner's energy: the estimator's, with a margin for the time spent talking.
+
+        Before each waypoint the planner checks it can still get home; a hold costs two
+        uploads during which the vehicle waits and drains. On a slow link (and in a sped-up
+        simulation) that is tens of seconds, so it is held back from what the plan may spend.
+        """
         self.planner.set_energy_left(self.energy.energy_left(self.planner.energy_left))
+        self.planner.margin = self.energy.drain_rate() * 2 * self._slowest_upload_s()
 
     def _account(self, step: Step) -> None:
         prev = self.flown[-1].cell
@@ -465,7 +479,7 @@ class Agent:
         plan never saw.
         """
         self._new_obstacle = False
-        self.planner.set_energy_left(self.energy.energy_left(self.planner.energy_left))
+        self._set_energy()
         old = self._leg
         leg, states = self._plan_from_here()
         if not leg:
@@ -475,6 +489,10 @@ class Agent:
         grew = len(leg) - len(old) >= self.opts.extend_after_steps
         ends_home = leg[-1].cell == self.frame.dock and not (old and old[-1].cell == self.frame.dock)
         if old and same_prefix and not grew and not ends_home and not force:
+            # the mission stands, but the planner states along it are the ones just made with
+            # everything seen since (a state planned long ago may end its trip finished, at the
+            # dock, because it did not know of the cells seen on the way)
+            self._leg, self._states = leg[:len(old)], states[:len(old)]
             return
         join = self._join_index(old, leg) if self._flying() else None
         try:
@@ -902,7 +920,7 @@ class Agent:
         await self._wait_for(charged, 1e9, "battery full")
         self._forget_track()
         self.planner.recharge()
-        self.planner.set_energy_left(self.energy.energy_left(self.planner.energy_left))
+        self._set_energy()
         if self.on_progress:
             self.on_progress(self)
         self.stats.advances += 1

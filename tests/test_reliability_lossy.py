@@ -120,3 +120,28 @@ async def test_a_link_cut_mid_upload_is_a_clear_error_and_no_half_mission_is_bel
     finally:
         await conn.close()
         await emu.stop()
+
+
+def test_a_whole_coverage_mission_completes_under_ten_percent_loss_each_way(tmp_path):
+    """10 % of the frames lost in each direction for the whole mission: uploads retry, holds wait
+    for them, and the area is covered, several trips, nothing hit, never flat, home at the end.
+
+    Time scaling here is the other way round from the transfer tests: the agent's timeouts stay
+    real (1.5 s, 250 ms) while the vehicle runs 10x, so each lossy upload (2-6 s) costs the
+    vehicle 20-60 s of waiting, more than a real link would. The battery is sized for that
+    (E0 = 200); the agent holds back the energy of two of its slowest uploads (Agent._set_energy).
+    Measured: seeds 1 and 2, 100 % in 2 trips, lowest true battery 47 and 56 %, 42-50 s wall.
+    """
+    from e2e_support import events_of, run_small_mission
+
+    summary, out = run_small_mission(tmp_path, speedup=10.0, e0=200.0,
+                                     faults=sim.FaultConfig(loss_in=0.10, loss_out=0.10, seed=1))
+    uploads = events_of(out, "upload")
+    print(f"\nlossy mission: coverage {summary['coverage_ratio']:.3f}, trips {summary['trips']}, "
+          f"{len(uploads)} uploads, {sum(u['resends'] for u in uploads)} items re-sent, "
+          f"slowest {max(u['ms'] for u in uploads):.0f} ms, true min battery {summary['true_min_battery_pct']} %")
+    assert summary["coverage_ratio"] == 1.0
+    assert summary["trips"] >= 2
+    assert sum(u["resends"] for u in uploads) > 0, "the loss really hit the transfers"
+    assert summary["collisions"] == 0 and not summary["ran_flat"]
+    assert summary["final_cell"] == summary["dock"] and summary["armed_at_end"] is False

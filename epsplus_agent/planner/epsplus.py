@@ -115,6 +115,9 @@ class EpsilonStarPlus:
         self.deferred: dict[Cell, int] = {}  # no known path: epoch when given up
         self.beyond: dict[Cell, int] = {}  # round trip over E0: epoch when given up
         self.lengths = {"coverage": 0.0, "advance": 0.0, "retreat": 0.0}
+        # energy held back on top of the reserve for costs no step shows: a vehicle that waits
+        # while its next mission is uploaded drains as it waits (set by the agent, not saved)
+        self.margin = 0.0
         self._set_known_free(self.dock)
 
     # --- knowledge updates -------------------------------------------------------------
@@ -391,7 +394,7 @@ class EpsilonStarPlus:
         return Step(cell, "coverage", self.energy_left, covers)
 
     def _affordable(self, move: float, home_cells: float) -> bool:
-        need = move + self._travel(home_cells) + self.energy.reserve
+        need = move + self._travel(home_cells) + self.energy.reserve + self.margin
         return self.energy_left + _EPS >= need
 
     def _bound(self) -> float:
@@ -445,6 +448,15 @@ class EpsilonStarPlus:
         path = exact if exact is not None and path_length(exact) <= path_length(bound_path) else bound_path
         self.plan = path[1:]
         return self._travel_step()
+
+    def recheck_work(self) -> None:
+        """Finished at the dock, then told of cells seen on the way home: is there work again?
+
+        A state decided ahead of time (the agent plans legs in advance) may have ended the
+        mission on what it knew then.
+        """
+        if self.done and self.position == self.dock and self._has_work():
+            self.done, self.needs_recharge, self.phase = False, True, "start"
 
     def retreat_now(self) -> list[Step]:
         """Go home from here at once, on the shortest known way: the steps of the way home.
