@@ -435,11 +435,12 @@ class Agent:
         """The planner's energy: the estimator's, with a margin for the time spent talking.
 
         Before each waypoint the planner checks it can still get home; a hold costs two
-        uploads during which the vehicle waits and drains. On a slow link (and in a sped-up
+        uploads (of the usual length: the median of the last few) during which the vehicle
+        waits and drains. On a slow link (and in a sped-up
         simulation) that is tens of seconds, so it is held back from what the plan may spend.
         """
         self.planner.set_energy_left(self.energy.energy_left(self.planner.energy_left))
-        self.planner.margin = self.energy.drain_rate() * 2 * self._slowest_upload_s()
+        self.planner.margin = self.energy.drain_rate() * 2 * self._typical_upload_s()
 
     def _account(self, step: Step) -> None:
         prev = self.flown[-1].cell
@@ -501,6 +502,7 @@ class Agent:
                 # item number it has the moment the upload lands: hold it still first.
                 await self._hold()
                 self._commit_reached()
+                self._set_energy()  # the hold took a while: what it drained counts
                 leg, states = self._plan_from_here()
                 if not leg:
                     self._leg, self._states, self._held = [], [], None
@@ -908,14 +910,29 @@ class Agent:
 
     # -- recharge and finish ----------------------------------------------------------------
     async def _recharge(self) -> None:
-        self.events.emit("docked", battery_pct=self._battery_pct(), trip=self.planner.trips)
+        docked_pct = self._battery_pct()
+        self.events.emit("docked", battery_pct=docked_pct, trip=self.planner.trips)
         start = self._vehicle_time()
+        doubted = False
 
         def charged() -> bool:
+            """Full, by a gauge that is believed: a stuck one (flagged, or still showing what it
+            showed on arrival) would send the vehicle out on whatever charge it has."""
+            nonlocal doubted
             if self._vehicle_time() - start > self.opts.charge_timeout_s:
-                raise AgentError("the battery did not charge at the dock")
-            b = self.telemetry.battery
-            return b is not None and b.remaining_pct is not None and b.remaining_pct >= self.opts.full_pct
+                raise AgentError(f"the battery did not charge at the dock in {self.opts.charge_timeout_s:.0f} s"
+                                 f" (gauge {'not trusted' if doubted else 'below full'})")
+            pct = self._battery_pct()
+            if pct is None or pct < self.opts.full_pct:
+                return False
+            believed = self.energy.trusted and (pct != docked_pct or (docked_pct or 0) >= self.opts.full_pct
+                                                and not self.energy.flags)
+            if not believed and not doubted:
+                doubted = True
+                self.events.emit("charge_wait", battery_pct=pct,
+                                 why="the gauge reads full but is not trusted (flagged, or unmoved since "
+                                     "docking): waiting for it to move")
+            return believed
 
         await self._wait_for(charged, 1e9, "battery full")
         self._forget_track()

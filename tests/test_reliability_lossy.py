@@ -129,7 +129,7 @@ def test_a_whole_coverage_mission_completes_under_ten_percent_loss_each_way(tmp_
     Time scaling here is the other way round from the transfer tests: the agent's timeouts stay
     real (1.5 s, 250 ms) while the vehicle runs 10x, so each lossy upload (2-6 s) costs the
     vehicle 20-60 s of waiting, more than a real link would. The battery is sized for that
-    (E0 = 200); the agent holds back the energy of two of its slowest uploads (Agent._set_energy).
+    (E0 = 200); the agent holds back the energy of two typical uploads (Agent._set_energy).
     Measured: seeds 1 and 2, 100 % in 2 trips, lowest true battery 47 and 56 %, 42-50 s wall.
     """
     from e2e_support import events_of, run_small_mission
