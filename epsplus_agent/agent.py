@@ -172,6 +172,7 @@ class Agent:
         self._overrun = False  # the last in-flight upload found the vehicle past its join point
         self._held: HoldPoint | None = None  # the vehicle waits there for the next mission
         self._upload_vehicle_s: deque[float] = deque(maxlen=8)
+        self._recent_pct: deque[float] = deque(maxlen=3)  # the last battery readings
 
     # -- setup ------------------------------------------------------------------------------
     async def run(self) -> RunStats:
@@ -196,6 +197,10 @@ class Agent:
         await self._wait_for(lambda: self.telemetry.battery is not None, 30.0, "no battery reading")
         await self._sense_now()
         self.events.emit("ready", pose=_pose_list(self.telemetry.pose), battery=self._battery_pct())
+        if self.on_progress:
+            # saved before the first step: an agent killed now and started again must not take
+            # wherever the vehicle has flown to by then for the dock
+            self.on_progress(self)
 
     async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
@@ -287,6 +292,7 @@ class Agent:
             return
         pct = reading.remaining_pct
         if pct is not None:
+            self._recent_pct.append(pct)
             last = self.stats.min_battery_pct
             self.stats.min_battery_pct = pct if last is None else min(last, pct)
             if self._last_pct is not None and pct < self._last_pct:
@@ -412,6 +418,18 @@ class Agent:
         for _ in range(closest):
             self._track.popleft()
         return True
+
+    def _commit_through(self, cell: Cell) -> None:
+        """The vehicle is at rest on ``cell`` of the plan: commit the steps up to it.
+
+        (The odometer check of :meth:`_commit_reached` is for a moving vehicle; this one is
+        there, waiting at a hold point chosen on the leg.)
+        """
+        cells = [s.cell for s in self._leg]
+        if cell in cells:
+            for _ in range(cells.index(cell) + 1):
+                self._adopt()
+            self._forget_track()
 
     def _forget_track(self) -> None:
         """Keep only the latest pose: what came before is accounted for."""
@@ -616,6 +634,8 @@ class Agent:
 
         await self._wait_for(waiting, self.opts.outage_timeout_s, "the vehicle did not reach its hold point")
         self._held = self._waiting_at(holds)
+        if self._held is not None:
+            self._commit_through(self._held.cell)
         if self._held is None:  # it went on without waiting (the upload was slow): stop it the hard way
             await self._stop_guided("the vehicle passed its hold point")
         elif self._held.seq > self.opts.max_padding:
@@ -923,8 +943,8 @@ class Agent:
                 raise AgentError(f"the battery did not charge at the dock in {self.opts.charge_timeout_s:.0f} s"
                                  f" (gauge {'not trusted' if doubted else 'below full'})")
             pct = self._battery_pct()
-            if pct is None or pct < self.opts.full_pct:
-                return False
+            if pct is None or len(self._recent_pct) < 3 or min(self._recent_pct) < self.opts.full_pct:
+                return False  # (three readings in a row: one noisy reading is not a full battery)
             believed = self.energy.trusted and (pct != docked_pct or (docked_pct or 0) >= self.opts.full_pct
                                                 and not self.energy.flags)
             if not believed and not doubted:

@@ -20,9 +20,15 @@ VERSION = 1
 
 
 def save_state(path: str | os.PathLike, planner: EpsilonStarPlus, extra: dict | None = None) -> None:
+    """Replace the state file; the one it replaces is kept as FILE.prev.
+
+    The previous file is copied, not moved, so that FILE exists and is whole at every instant:
+    an agent killed between the two writes still finds its state (moving it left a moment with
+    no FILE at all, and a restart then took the vehicle's position for the dock).
+    """
     path = Path(path)
     if path.exists():
-        os.replace(path, path.with_name(path.name + ".prev"))
+        write_atomic(path.with_name(path.name + ".prev"), path.read_text(encoding="utf-8"))
     write_atomic(path, json.dumps({"version": VERSION, "planner": planner.to_dict(), **(extra or {})}))
 
 

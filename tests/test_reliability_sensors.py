@@ -126,8 +126,8 @@ def test_a_gauge_stuck_mid_trip_is_flagged_and_the_vehicle_still_comes_home(froz
 def test_a_gauge_stuck_at_full_never_buys_a_metre_the_model_does_not(stuck_full):
     """The gauge reads 100 % for 100 s of flight: the trip is paid from the model and the clock.
 
-    Known limit (agent side): a gauge still stuck when the vehicle docks makes the agent take
-    its "full" for a finished recharge and leave at once (docs/reliability.md): not tested here.
+    A gauge still stuck when the vehicle docks is not taken for a finished recharge: the agent
+    waits for it to move (docs/reliability.md).
     """
     summary, out = stuck_full
     assert_safe(summary)
