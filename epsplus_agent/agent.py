@@ -335,8 +335,6 @@ class Agent:
             moved = self._commit_reached()
             if moved:
                 last_progress = self._vehicle_time()
-                if self.on_progress:
-                    self.on_progress(self)
             if self._on_tail() and self._homebound():
                 await self._come_home()
                 return
@@ -383,6 +381,8 @@ class Agent:
         for step in self.planner.retreat_now():
             self._account(step)
         self._leg, self._states, self._segment = [], [], "retreat"
+        if self.on_progress:
+            self.on_progress(self)
         self._forget_track()
 
     def _commit_reached(self) -> bool:
@@ -448,6 +448,8 @@ class Agent:
         self.planner.observe(self._pending.free, self._pending.obstacles)
         self.planner.recheck_work()
         self._set_energy()
+        if self.on_progress:  # after every step, whoever commits it (the state file, the progress line)
+            self.on_progress(self)
 
     def _set_energy(self) -> None:
         """The planner's energy: the estimator's, with a margin for the time spent talking.
