@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import asyncio
-import json
 import os
 import signal
 import subprocess
@@ -13,40 +12,12 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from epsplus_agent.commands.simulate import simulate
 from epsplus_agent.config import parse_config
 from epsplus_agent.events import read_events
 from epsplus_agent.session import Outputs
 from epsplus_agent.world import load_map
 
-MAP = """\
-............
-............
-...##.......
-...##...#...
-........#...
-............
-............
-"""
-E0 = 70.0  # small enough that covering the 7 x 12 map takes several trips
-
-
-def scenario(tmp_path: Path, extra: str = "", e0: float = E0) -> tuple[Path, Path]:
-    mp = tmp_path / "area.txt"
-    mp.write_text(MAP)
-    cfg = tmp_path / "run.toml"
-    cfg.write_text(f'[map]\nfile = "{mp.name}"\n[energy]\ncapacity = {e0}\n' + extra)
-    return mp, cfg
-
-
-def run_simulation(tmp_path: Path, speedup: float = 60.0, e0: float = E0, link: dict | None = None,
-                   **emu) -> tuple[dict, Outputs]:
-    mp, cfg_path = scenario(tmp_path, e0=e0)
-    cfg = parse_config({"map": {"file": str(mp)}, "energy": {"capacity": e0}, "link": link or {}}, "test")
-    out = Outputs.create(tmp_path / "out", fresh=True)
-    summary = asyncio.run(simulate(cfg, load_map(mp), out, speedup, charge_w=400.0, emulator_options=emu))
-    return summary, out
-
+from e2e_support import E0, run_small_mission as run_simulation, scenario
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
@@ -257,15 +228,13 @@ def test_agent_killed_at_ten_random_moments_resumes_from_its_state_file(tmp_path
     from sim import BatteryConfig, EmulatorConfig
     from sim.process import EmulatorProcess
 
-    from e2e_support import scenario as scenario_of
-
     # A restart costs the vehicle ~1.5 s of wall time hovering: keep the speed-up modest so ten
     # of them cost tens of simulated seconds, as they would a real vehicle, not many minutes.
     # The area is larger than MAP: 2 % of 84 cells is a single cell. A killed agent leaves the
     # vehicle flying its mission (a hold point waits, then flies on), and what it covers before
     # the restart is not in the state file: 0-3 cells in ten kills, measured (2 % of 160 is 3.2).
     e0 = 200.0
-    mp, cfg = scenario_of(tmp_path, e0=e0, text=KILL_MAP)
+    mp, cfg = scenario(tmp_path, e0=e0, text=KILL_MAP)
     world = load_map(mp)
     emu = EmulatorProcess(EmulatorConfig(world=world, speedup=15.0,
                                          battery=BatteryConfig.for_planner_units(e0, charge_w=400.0)))

@@ -8,15 +8,8 @@ from sim import BatteryConfig, Emulator, EmulatorConfig, FaultConfig
 from sim.mavlink import mav
 from sim.testclient import MavClient
 
-# Dock (4, 2): a wall 2 cells north, a pillar east; the rest of the ring is open or the map edge.
-SONAR = (
-    "..........\n"
-    "..........\n"
-    "#####.....\n"
-    "..........\n"
-    "..D..#....\n"
-    "..........\n"
-)
+from test_sim_vehicle import SONAR  # dock (4, 2): a wall 2 cells north, a pillar east
+
 UNKNOWN, NOTHING = 65535, 501  # OBSTACLE_DISTANCE: no reading / nothing within the 5 m range
 
 
