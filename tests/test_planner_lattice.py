@@ -132,6 +132,36 @@ def test_taut_paths_are_clear_never_longer_and_keep_their_ends(grid, data):
 
 
 @settings(max_examples=80, deadline=None)
+@given(grids(4, 14), st.integers(0, 2**31 - 1))
+def test_shared_ways_home_equal_each_way_found_alone_as_the_field_grows(grid, seed):
+    """Ways home (and their taut versions) that reuse the tails of earlier ones are exactly the
+    ones walked and pulled taut from scratch, in any order of asking, and a field that has
+    grown forgets the old ones."""
+    blocked, _ = grid
+    free = [tuple(int(v) for v in rc) for rc in np.argwhere(~blocked)]
+    if len(free) < 2:
+        return
+    rng = np.random.default_rng(seed)
+    source = free[int(rng.integers(len(free)))]
+    order = [free[i] for i in rng.permutation(len(free))]
+    lat = _lattice(np.ones_like(blocked))
+    home = HomeField(lat, source)
+    k = 0
+    while k < len(order):
+        batch = order[k:k + int(rng.integers(1, 8))]
+        for cell in batch:
+            lat.set_free(cell, True)
+        home.added(batch)
+        k += len(batch)
+        for cell in (order[i] for i in rng.permutation(k)):
+            alone = HomeField(lat, source)  # nothing shared: a fresh field for every question
+            alone.rebuild()
+            path = alone.path(cell)
+            assert home.path(cell) == path
+            assert home.taut_path(cell) == (None if path is None else pull_taut(lat.clear, path))
+
+
+@settings(max_examples=80, deadline=None)
 @given(grids(4, 14), st.data())
 def test_nearest_goal_is_the_closest_and_a_cut_short_search_still_finds_one(grid, data):
     blocked, _ = grid

@@ -207,9 +207,12 @@ class EpsilonStarPlus:
         return self.home
 
     def _taut_home(self, cell: Cell) -> list[Cell] | None:
-        """The lattice's shortest way home from ``cell``, pulled taut (cell first, dock last)."""
-        path = self._fields().path(cell)
-        return None if path is None else pull_taut(self.lattice.clear, path)
+        """The lattice's shortest way home from ``cell``, pulled taut (cell first, dock last).
+
+        The home field shares the work between cells whose ways home merge: a trip's start
+        re-checks every far target given up before (19 of them at once on a spiral, 13 ms when
+        each way was walked and pulled taut from scratch)."""
+        return self._fields().taut_path(cell)
 
     def _taut_way(self, a: Cell, b: Cell) -> list[Cell] | None:
         """The lattice's shortest way from ``a`` to ``b`` (A*), pulled taut; None if none is known."""

@@ -15,21 +15,25 @@ state decides exactly as the one that saved it.
 :class:`HomeField` keeps the distance from the dock to every known-free cell. Known-free
 cells only ever get added (an obstacle found on a cell believed free is the exception, and
 rebuilds the field), so distances only decrease and each addition is a small local
-Dijkstra wave. :func:`nearest` is a Dijkstra from the vehicle that stops at the first goal
-cell; beyond a budget of expansions it picks the goal by a lower bound and runs an A*
-guided by the home field, so no decision waits long.
+Dijkstra wave. Its ways home, and those pulled taut, share their tails: the way down from a
+cell does not depend on where the walk started, so until the field next changes a way is
+walked (and pulled taut) only as far as it takes to meet one found before. A trip's start
+that re-checks a few dozen far targets, whose ways home merge, costs little more than one.
+:func:`nearest` is a Dijkstra from the vehicle that stops at the first goal cell; beyond a
+budget of expansions it picks the goal by a lower bound and runs an A* guided by the home
+field, so no decision waits long.
 """
 from __future__ import annotations
 
 import heapq
 import math
 from array import array
-from typing import Callable
+from typing import Callable, Container
 
 import numpy as np
 
 from ..geometry import Cell
-from .segments import walk
+from .segments import pull_taut, walk
 
 SQRT2 = math.sqrt(2.0)
 _INF = math.inf
@@ -105,6 +109,14 @@ class HomeField:
         size = self.lat.size
         self.n1, self.n2 = array("q", bytes(8 * size)), array("q", bytes(8 * size))
         self.d = array("d", [_INF]) * size
+        self._forget()
+
+    def _forget(self) -> None:
+        """Drop the ways home found so far: the field (or the lattice under it) has changed."""
+        # index on a way home -> (that way as cells, the index's position on it)
+        self._ways: dict[int, tuple[list[Cell], int]] = {}
+        # kept vertex of a taut way home -> (that taut way, the vertex's position on it)
+        self._tails: dict[Cell, tuple[list[Cell], int]] = {}
 
     def rebuild(self) -> None:
         """From scratch (a cell believed free turned out blocked, or a restored state)."""
@@ -115,6 +127,7 @@ class HomeField:
 
     def added(self, cells: list[Cell]) -> None:
         """Cells that became known free (already set in the lattice): lower what they shorten."""
+        self._forget()
         lat, d = self.lat, self.d
         heap: list[tuple[float, int]] = []
         if d[self.source] == _INF and lat.free[self.source]:
@@ -191,30 +204,48 @@ class HomeField:
         return self.d[self.lat.index(cell)]
 
     def path(self, cell: Cell) -> list[Cell] | None:
-        """The lattice path ``cell`` -> source along falling distances (canonical ties), or None."""
+        """The lattice path ``cell`` -> source along falling distances (canonical ties), or None.
+
+        Walked down only until it meets a way found before (from there it is that way's tail).
+        """
         if self.distance(cell) == _INF:
             return None
-        return [self.lat.cell(i) for i in descend(self.lat, self.d, self.lat.index(cell), self.source)]
+        lat, ways = self.lat, self._ways
+        head = descend(lat, self.d, lat.index(cell), self.source, stop=ways)
+        way = [lat.cell(i) for i in head]
+        if head[-1] in ways:
+            known, k = ways[head[-1]]
+            way += known[k + 1:]
+        for k, i in enumerate(head):
+            ways.setdefault(i, (way, k))
+        return list(way)  # the caller's own copy: ``way`` is shared through ``ways``
+
+    def taut_path(self, cell: Cell) -> list[Cell] | None:
+        """:meth:`path` pulled taut on the lattice's clearance (:func:`segments.pull_taut`), or None;
+        the taut tails are shared like the ways themselves."""
+        path = self.path(cell)
+        return None if path is None else pull_taut(self.lat.clear, path, self._tails)
 
     def clone(self, lattice: Lattice) -> "HomeField":
         new = HomeField.__new__(HomeField)
         new.lat, new.source = lattice, self.source
         new.n1, new.n2, new.d = array("q", self.n1), array("q", self.n2), array("d", self.d)
+        new._forget()  # the copy is about to change (a planner clones the field it will update)
         return new
 
 
-def descend(lat: Lattice, dist, start: int, goal: int) -> list[int]:
+def descend(lat: Lattice, dist, start: int, goal: int, stop: Container[int] = ()) -> list[int]:
     """Indices from ``start`` to ``goal`` stepping to the neighbour the distance says is next.
 
     ``dist`` maps index -> distance to ``goal`` (a list, an array or a dict); the first
     neighbour in :meth:`Lattice.neighbours` order whose distance plus the move equals ours is
-    taken.
+    taken. The walk ends early at the first index in ``stop`` (``start`` included).
     """
     free, orth, diag = lat.free, lat.orth, lat.diag
     get = (lambda k: dist.get(k, _INF)) if isinstance(dist, dict) else dist.__getitem__
     out = [start]
     i = start
-    while i != goal:
+    while i != goal and i not in stop:
         di = get(i)
         tol = 1e-6 * max(1.0, di)
         nxt = -1

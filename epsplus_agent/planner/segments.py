@@ -65,7 +65,8 @@ def segment_clear(blocked: np.ndarray, a: Cell, b: Cell) -> bool:
     return not any(_blocked_at(blocked, r, c) for r, c in walk(a, b))
 
 
-def pull_taut(blocked: np.ndarray | Callable[[Cell, Cell], bool], cells: list[Cell]) -> list[Cell]:
+def pull_taut(blocked: np.ndarray | Callable[[Cell, Cell], bool], cells: list[Cell],
+              tails: dict[Cell, tuple[list[Cell], int]] | None = None) -> list[Cell]:
     """Drop the vertices of a clear polyline that a clear straight shortcut can skip.
 
     From each kept vertex the line runs straight on as far as it can: to the last vertex if
@@ -74,6 +75,12 @@ def pull_taut(blocked: np.ndarray | Callable[[Cell, Cell], bool], cells: list[Ce
     longer, and it keeps the same clearance. Consecutive vertices must already be joined
     by clear segments (lattice moves are). ``blocked`` is a bool grid, or the test itself
     (:meth:`lattice.Lattice.clear` reads the lattice's own flags, several times faster).
+
+    ``tails`` shares work between polylines that, from any vertex they have in common, go on
+    alike (the ways down one distance field): what happens after a kept vertex depends only
+    on the polyline from there, so once a kept vertex has been pulled taut before, the rest
+    is that earlier result. It maps a kept vertex to (an earlier result, its position there)
+    and is filled in here; it is only valid for one field and one set of clear segments.
     """
     clear = blocked if callable(blocked) else (lambda p, q: segment_clear(blocked, p, q))
     n = len(cells)
@@ -82,6 +89,10 @@ def pull_taut(blocked: np.ndarray | Callable[[Cell, Cell], bool], cells: list[Ce
     out = [cells[0]]
     i = 0
     while i < n - 1:
+        if tails is not None and cells[i] in tails:
+            done, k = tails[cells[i]]
+            out.extend(done[k + 1:])
+            break
         if clear(cells[i], cells[-1]):
             out.append(cells[-1])
             break
@@ -98,4 +109,8 @@ def pull_taut(blocked: np.ndarray | Callable[[Cell, Cell], bool], cells: list[Ce
                 bad = mid
         out.append(cells[ok])
         i = ok
+    if tails is not None:
+        for k, cell in enumerate(out):
+            tails.setdefault(cell, (out, k))
+        return list(out)  # the caller's own copy: ``out`` is now shared through ``tails``
     return out
