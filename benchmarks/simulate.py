@@ -7,6 +7,10 @@ holds and uploads from the agent's events. Prints one row a map and the ratios t
 
     flown path <= 1.05 x planned path, trips <= planned + 1, holds <= 1 per trip, coverage 100 %.
 
+Two plans are shown: by the scenario's model ("plan"), and at what a metre cost the vehicle by
+its battery in the flown run ("@cost": the model's costs times that ratio), which is the plan the
+agent really flies (it plans with the battery's figure).
+
     python3 benchmarks/simulate.py                 # the paper's two scenarios and the four public maps
     python3 benchmarks/simulate.py --only paper    # names containing "paper"
     python3 benchmarks/simulate.py --seeds 20 --only paper   # collisions / flat batteries over 20 seeds
@@ -65,11 +69,25 @@ def flown(cfg, world, seed: int, keep: Path | None = None) -> dict:
     return summary
 
 
-def planned(cfg, world) -> dict:
+def planned(cfg, world, cost: float = 1.0) -> dict:
+    """The planner alone, with the agent's reserve; ``cost`` scales what a metre costs.
+
+    At ``cost`` = 1 it is the plan by the scenario's model. A vehicle's metre costs what its
+    battery says (on the emulator about a quarter more than the model: it slows at every
+    waypoint and draws its hotel load while it does), and the agent plans with that; the plan at
+    the flown run's learned cost is the one the flown mission can be held to.
+    """
     sc = cfg.scenario
     energy = flight_energy(cfg)  # the agent keeps a reserve: the plan it is held to keeps it too
+    energy = replace(energy, coverage_per_m=energy.coverage_per_m * cost, travel_per_m=energy.travel_per_m * cost)
     return summary_dict(world, energy, run(world, energy, sc.sensor.range_m, sc.sensor.beams, sc.planner.strategy),
                         sc.planner.strategy)
+
+
+def learned_cost(summary: dict) -> float:
+    """What the battery gave over what the model says the flown metres cost, trip by trip from
+    each full reading (the agent's own figure; at least 1)."""
+    return summary["cost_ratio"]
 
 
 def main() -> None:
@@ -81,7 +99,8 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     print(f"{'scenario':18s}{'cells':>6s}{'cov %':>7s}{'flown m':>9s}{'plan m':>8s}{'ratio':>7s}{'trips':>6s}"
-          f"{'plan':>5s}{'holds':>6s}{'/trip':>6s}{'uploads':>8s}{'coll':>5s}{'flat':>5s}{'min %':>6s}{'wall s':>8s}")
+          f"{'plan':>5s}{'cost':>6s}{'@cost m':>8s}{'ratio':>6s}{'trips':>6s}"
+          f"{'holds':>6s}{'/trip':>6s}{'uploads':>8s}{'coll':>5s}{'flat':>5s}{'min %':>6s}{'wall s':>8s}")
     for name, cfg_path, map_path in SCENARIOS:
         if args.only not in name:
             continue
@@ -93,15 +112,20 @@ def main() -> None:
             keep = Path(args.keep) / f"{name.replace(' ', '-')}-{seed + 1}" if args.keep else None
             s = flown(cfg, world, seed + 1, keep)
             path, plan_path = s["path_length_m"]["total"], plan["path_length_m"]["total"]
+            cost = learned_cost(s)
+            at_cost = planned(cfg, world, cost)
             row = {"scenario": name, "seed": seed + 1, "cells": s["reachable_free_cells"],
                    "coverage_pct": 100 * s["coverage_ratio"], "flown_m": path, "plan_m": plan_path,
                    "ratio": path / plan_path, "trips": s["trips"], "plan_trips": plan["trips"],
+                   "learned_cost": cost, "plan_at_cost_m": at_cost["path_length_m"]["total"],
+                   "ratio_at_cost": path / at_cost["path_length_m"]["total"], "plan_at_cost_trips": at_cost["trips"],
                    "holds": s["holds"], "holds_per_trip": s["holds"] / max(s["trips"], 1), "uploads": s["uploads"],
                    "collisions": s["collisions"], "ran_flat": s["ran_flat"], "true_min_pct": s["true_min_battery_pct"],
                    "wall_s": s["wall_s"], "sim_time_s": s["sim_time_s"]}
             rows.append(row)
             print(f"{name:18s}{row['cells']:6d}{row['coverage_pct']:7.1f}{path:9.0f}{plan_path:8.0f}{row['ratio']:7.2f}"
-                  f"{row['trips']:6d}{row['plan_trips']:5d}{row['holds']:6d}{row['holds_per_trip']:6.1f}"
+                  f"{row['trips']:6d}{row['plan_trips']:5d}{cost:6.2f}{row['plan_at_cost_m']:8.0f}"
+                  f"{row['ratio_at_cost']:6.2f}{row['plan_at_cost_trips']:6d}{row['holds']:6d}{row['holds_per_trip']:6.1f}"
                   f"{row['uploads']:8d}{row['collisions']:5d}{int(row['ran_flat']):5d}{row['true_min_pct']:6.1f}"
                   f"{row['wall_s']:8.1f}", flush=True)
     if args.json:

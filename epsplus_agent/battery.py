@@ -48,6 +48,18 @@ class _Mark:
     t: float
 
 
+@dataclass(frozen=True)
+class _Span:
+    """Flight between two readings: battery units used, model units the metres cost, seconds."""
+
+    used: float = 0.0
+    spent: float = 0.0
+    seconds: float = 0.0
+
+    def __add__(self, other: "_Span") -> "_Span":
+        return _Span(self.used + other.used, self.spent + other.spent, self.seconds + other.seconds)
+
+
 def drain_per_second(model: EnergyModel, coverage_speed: float, transit_speed: float) -> float:
     """What the model itself says a second of flight costs, at the slower of its two rates.
 
@@ -75,8 +87,10 @@ class EnergyEstimator:
     _samples: list[tuple[float, float, float]] = field(default_factory=list)
     _prev: _Mark | None = None     # the last reading taken, with its odometer and time
     _onset: _Mark | None = None    # the last good reading, when it first showed its value
-    _drained: tuple[float, float] = (0.0, 0.0)  # (units, seconds) drained in flight, for the rate
     _full: _Mark | None = None     # the last full reading: a trip's cost is counted from there
+    _span: _Span = _Span()         # this trip, from full to the last drop of the reading in flight
+    _banked: _Span = _Span()       # the trips before it
+    _low: float = 100.0            # the trip's lowest reading so far
     flags: list[str] = field(default_factory=list)
     trusted: bool = True
 
@@ -111,10 +125,10 @@ class EnergyEstimator:
         elif prev is not None and reading.remaining_pct != prev.remaining_pct:
             self.trusted = True
         if self._onset is None or reading.remaining_pct != self._onset.pct:
-            self._learn_rate(mark)
+            self._learn_span(mark)
             self._onset = mark
         if reading.remaining_pct >= self.full_pct:
-            self._full = mark
+            self._new_trip(mark)
         self._learn(reading, coverage_m, travel_m)
         self._last = reading
         self._prev = mark
@@ -161,20 +175,32 @@ class EnergyEstimator:
             self._samples.append((dc, dt, used))
         self._last_odo = (coverage_m, travel_m)
 
-    def _learn_rate(self, mark: _Mark) -> None:
-        """Drain per second, from one change of reading to the next, holds included.
+    def _learn_span(self, mark: _Mark) -> None:
+        """The trip so far, up to a new lowest reading: what a metre and a second cost.
 
-        Only spans that end in a change count, so a gauge stuck at one value teaches nothing
-        (it would teach that holding costs nothing). Spans on the charger do not count: a rise
-        at rest, or a span that began full (the charger kept it there).
+        Counted from the last full reading, not from one change of reading to the next: between
+        two readings the vehicle flies a metre or two and holds a few seconds, and a noisy
+        reading is worth as much. Rate by rate, the drops at rest counted and the rises at rest
+        did not (they look like charging), and a gauge read with 1 % noise taught a drain three
+        times the real one. Only a new low counts: a rise is noise or the charger, and a noisy
+        drop on the charger once made a whole trip's cost look like 19 units. A gauge stuck at
+        one value teaches nothing (it would teach that holding costs nothing).
         """
-        onset = self._onset
-        if onset is None or not self.trusted or mark.t <= onset.t or onset.pct >= self.full_pct:
+        full = self._full
+        if full is None or not self.trusted or mark.pct >= self._low:
             return
-        if mark.pct > onset.pct and self._charging_plausible(mark.coverage_m, mark.travel_m):
-            return
-        units, seconds = self._drained
-        self._drained = (units + self.units(onset.pct) - self.units(mark.pct), seconds + mark.t - onset.t)
+        self._low = mark.pct
+        spent = (self.model.cost(mark.coverage_m - full.coverage_m, "coverage")
+                 + self.model.cost(mark.travel_m - full.travel_m, "advance"))
+        self._span = _Span(self.units(full.pct) - self.units(mark.pct), spent, max(mark.t - full.t, 0.0))
+
+    def _new_trip(self, mark: _Mark) -> None:
+        """A full reading: after a flight it starts a new trip, and the last is banked."""
+        full = self._full
+        if full is not None and abs(mark.coverage_m + mark.travel_m - full.coverage_m - full.travel_m) >= 0.5:
+            self._banked = self._banked + self._span
+            self._span = _Span()
+        self._full, self._low = mark, mark.pct
 
     def fit(self) -> CostFit | None:
         """Least-squares cost per metre (coverage, travel) over the drain intervals seen."""
@@ -192,31 +218,28 @@ class EnergyEstimator:
     def cost_ratio(self) -> float:
         """How much dearer a metre is than the model says (never below 1, at most 3).
 
-        What the battery gave since it was last full, over what the model says the metres flown
-        since cost: counted over the trip, not fitted reading by reading. Between two readings
-        the vehicle flies a metre or two, and a noisy reading is worth as much; a least-squares
-        fit of the first twenty metres (a coverage and a travel cost, from samples nearly all of
-        one kind) once made a metre look three times dearer, and the paper run's first two trips
-        came home with 70 % of the battery left. The fit is kept for the summary.
+        What the battery gave over what the model says the metres flown cost, over every trip
+        so far (each from its full reading), not fitted reading by reading: a least-squares fit
+        of the first twenty metres (a coverage and a travel cost, from samples nearly all of one
+        kind) once made a metre look three times dearer, and the paper run's first two trips came
+        home with 70 % of the battery left. A trip alone is no better at its start: the dive and
+        the first upload made the first tenth of every trip look 1.4 times dearer on the
+        emulator, where whole trips cost 0.9 times the model. The fit is kept for the summary.
         """
-        full, now = self._full, self._prev
-        if full is None or now is None:
+        total = self._banked + self._span
+        if total.spent < self.min_ratio_share * self.model.capacity:
             return 1.0
-        spent = (self.model.cost(now.coverage_m - full.coverage_m, "coverage")
-                 + self.model.cost(now.travel_m - full.travel_m, "advance"))
-        if spent < self.min_ratio_share * self.model.capacity:
-            return 1.0
-        used = self.units(full.pct) - self.units(now.pct)
-        return float(min(max(1.0, used / spent), 3.0))
+        return float(min(max(1.0, total.used / total.spent), 3.0))
 
     def drain_rate(self) -> float:
         """Model units per second the vehicle drains in flight: learned, never below the prior."""
-        units, seconds = self._drained
-        learned = units / seconds if seconds >= self.min_rate_s else 0.0
+        total = self._banked + self._span
+        learned = total.used / total.seconds if total.seconds >= self.min_rate_s else 0.0
         return max(self.drain_per_s, learned)
 
     def energy_left(self, model_left: float) -> float:
-        """The figure the planner should plan with (model units)."""
+        """The figure the planner should plan with (model units): what the battery says, in
+        model units, unless the model alone (``model_left``, this trip's own count) says less."""
         onset, now = self._onset, self._prev
         if onset is None or now is None:
             return model_left
@@ -226,7 +249,20 @@ class EnergyEstimator:
         per_second = self.drain_rate() * max(now.t - onset.t, 0.0)
         if onset.pct >= self.full_pct and per_metre == 0:
             per_second = 0.0  # resting on the charger: the gauge is right to stay at full
-        return min(model_left, max(self.units(onset.pct) - max(per_metre, per_second), 0.0) / ratio)
+        left = max(self.units(onset.pct) - max(per_metre, per_second), 0.0)
+        return min(model_left, self._in_model_units(left, ratio))
+
+    def _in_model_units(self, left: float, ratio: float) -> float:
+        """Battery units left -> the model units they buy, the reserve kept in battery units.
+
+        The planner goes home when what it has, less the way home, would touch the reserve;
+        only what lies above the reserve buys metres at the learned cost. Dividing the reserve by
+        the ratio too made the vehicle come home with the reserve times the ratio (a third more
+        on the emulator), and a trip's ratio, still high from the dive and the first upload,
+        took 85 units off the planner at once two hundred seconds into every trip.
+        """
+        reserve = self.model.reserve
+        return left if left <= reserve else reserve + (left - reserve) / ratio
 
     def full(self) -> bool:
         """Is the battery charged (as far as the reading can tell)?"""

@@ -23,6 +23,8 @@ class Gauge:
         self.events = events
         self.recent: deque[float] = deque(maxlen=3)  # the last readings (full means three in a row)
         self._last_pct: float | None = None
+        self._trip = -1                              # the planner's trip the count below is for
+        self._trip_start: tuple[float, float] = (0.0, 0.0)  # its energy, and the model's units used, at its start
 
     def on_reading(self, reading: BatteryReading) -> None:
         """One new battery reading, at the odometer of now."""
@@ -51,8 +53,22 @@ class Gauge:
         hold is paid at the model's own drain per second: a noisy gauge's learned rate is noisy
         too, and held back on every decision it made a 3-trip mission take 7.
         """
-        planner.set_energy_left(self.energy.energy_left(planner.energy_left))
+        planner.set_energy_left(self.energy.energy_left(self._model_left(planner)))
         planner.margin = max(self.energy.drain_rate() * 2 * typical_upload_s, self.energy.drain_per_s * typical_hold_s)
+
+    def _model_left(self, planner: EpsilonStarPlus) -> float:
+        """The trip's energy by the model alone: what it had at the trip's start less the
+        model's cost of the steps flown since, not the figure the battery last set less them.
+
+        Passing the planner's own energy back in made every estimate a ratchet: a moment when
+        the battery looked low (a cost ratio still high from the dive) stayed for the rest of
+        the trip, however the ratio settled, and the vehicles docked at a quarter to a third
+        of the battery, not at the reserve.
+        """
+        if planner.trips != self._trip:  # recharged (or a new planner): the model starts again
+            self._trip, self._trip_start = planner.trips, (planner.energy_left, self.stats.energy_model_used)
+        energy, used = self._trip_start
+        return energy - (self.stats.energy_model_used - used)
 
     def reset(self) -> None:
         """The gauge was set to full on purpose (MAV_CMD_BATTERY_RESET): believe it again, and

@@ -82,8 +82,9 @@ def make_planner(cfg: Config, shape: tuple[int, int], dock) -> EpsilonStarPlus:
 
 
 def estimator(cfg: Config) -> EnergyEstimator:
-    """The battery's reader, with the model's own drain per second as the floor of its clock."""
-    e, v = cfg.scenario.energy, cfg.vehicle
+    """The battery's reader, with the model's own drain per second as the floor of its clock
+    and the agent's reserve (kept in battery units, not scaled by the learned cost)."""
+    e, v = flight_energy(cfg), cfg.vehicle
     return EnergyEstimator(e, full_pct=cfg.agent.full_pct,
                            drain_per_s=drain_per_second(e, v.coverage_speed, v.transit_speed))
 
@@ -215,6 +216,7 @@ def summarise(agent: Agent, stats: RunStats, world: GridMap, extra: dict | None 
                           "total": round(stats.coverage_m + stats.travel_m, 3)},
         "energy_used_model": round(stats.energy_model_used, 3),
         "energy_used_measured": round(stats.energy_measured_used, 3),
+        "cost_ratio": round(agent.energy.cost_ratio(), 4),  # a metre by the battery / by the model, over all trips
         "learned_cost_per_m": None if fit is None else {"coverage": round(fit.coverage_per_m, 4),
                                                          "travel": round(fit.travel_per_m, 4),
                                                          "samples": fit.samples},

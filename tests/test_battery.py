@@ -93,3 +93,77 @@ def test_resting_full_on_the_charger_costs_nothing():
     for k in range(600):  # ten minutes on the dock, kept at full
         est.observe(reading(100.0, t=float(k)), 0.0, 0.0)
     assert est.energy_left(100.0) == 100.0
+
+
+def test_the_reserve_stays_in_battery_units_when_metres_cost_more():
+    """Only what lies above the reserve buys metres at the learned cost: dividing the reserve by
+    the ratio too sent the vehicle home with the reserve times the ratio."""
+    est = EnergyEstimator(EnergyModel(capacity=100.0, coverage_per_m=1.0, reserve=10.0))
+    feed(est, [(100, 0, 0)] + [(100 - 1.25 * m, float(m), 0) for m in range(1, 41)])  # 1.25 units a metre
+    assert abs(est.cost_ratio() - 1.25) < 1e-9
+    assert abs(est.energy_left(1000.0) - (10.0 + (50.0 - 10.0) / 1.25)) < 1e-9
+    feed(est, [(8, 45.0, 0)])                      # below the reserve: what is left is all there is
+    assert est.energy_left(1000.0) == 8.0
+
+
+def test_a_noisy_gauge_at_rest_teaches_the_real_drain_rate():
+    """A vehicle holding still, its gauge read with noise: taken change by change, the drops at rest
+    counted and the rises (charging?) did not, and the rate came out several times too high."""
+    rng = np.random.default_rng(3)
+    est = EnergyEstimator(EnergyModel(capacity=100.0), drain_per_s=0.01)
+    est.observe(reading(100.0, t=0.0), 0.0, 0.0)
+    for k in range(1, 600):  # ten minutes holding at 0.1 units (0.1 %) a second, read with 1 % noise
+        est.observe(reading(float(np.clip(round(100 - 0.1 * k + rng.normal(0, 1)), 0, 99)), t=float(k)), 0.0, 0.0)
+    assert 0.09 < est.drain_rate() < 0.12
+
+
+def test_whole_trips_teach_the_cost_not_a_noisy_reading_on_the_charger():
+    """Each trip counts from its full reading to its lowest, and all trips count together: a noisy
+    drop at rest on the charger once made a whole trip look as if it had cost 19 units."""
+    rng = np.random.default_rng(4)
+    est = EnergyEstimator(EnergyModel(capacity=100.0, coverage_per_m=1.0))
+    for trip in range(2):
+        base = 100.0 * trip
+        est.observe(reading(100.0), base, 0.0)
+        for m in range(1, 61):  # 60 m of coverage at 1.2 units a metre
+            est.observe(reading(float(round(100 - 1.2 * m + rng.normal(0, 1)))), base + m, 0.0)
+        for pct in (30, 45, 44, 60, 58, 75, 90, 89, 99):  # on the charger: up, with noisy dips
+            est.observe(reading(float(pct)), base + 60.0, 0.0)
+    est.observe(reading(100.0), 200.0, 0.0)
+    assert 1.15 < est.cost_ratio() < 1.3
+
+
+class _Planner:
+    """What the gauge sees of the planner: its trip, its energy, its margin."""
+
+    def __init__(self, energy: float) -> None:
+        self.trips, self.energy_left, self.margin = 1, energy, 0.0
+
+    def set_energy_left(self, e: float) -> None:
+        self.energy_left = e
+
+
+def test_the_planners_energy_rises_again_when_the_battery_says_it_was_too_low():
+    """A moment when the battery looked low (the dive made the first metres dear) must not stay for
+    the whole trip: the planner's energy is the battery's figure now, under this trip's model count."""
+    from epsplus_agent.events import EventLog
+    from epsplus_agent.gauge import Gauge
+    from epsplus_agent.options import RunStats
+
+    stats = RunStats()
+    gauge = Gauge(EnergyEstimator(EnergyModel(capacity=100.0, coverage_per_m=1.0)), stats, EventLog(None))
+    planner = _Planner(100.0)
+    gauge.on_reading(reading(100.0))
+    gauge.plan_with(planner, 0.0, 0.0)
+    pct, seen = 100.0, {}
+    for m in range(1, 81):
+        stats.coverage_m += 1.0
+        stats.energy_model_used += 1.0
+        planner.energy_left -= 1.0   # the planner pays each step by the model
+        pct -= 2.0 if m <= 10 else 0.75   # the first ten metres cost double, then less than the model
+        gauge.on_reading(reading(pct))
+        gauge.plan_with(planner, 0.0, 0.0)
+        seen[m] = planner.energy_left
+    assert seen[10] == 40.0                       # 80 units left at twice the model's cost a metre
+    assert abs(seen[40] - 57.5 / (42.5 / 40)) < 1e-9  # then the battery's figure (not 40 less 30 metres)
+    assert seen[80] == 20.0                       # and never more than the model allows
