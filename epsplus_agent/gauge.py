@@ -23,6 +23,7 @@ class Gauge:
         self.events = events
         self.recent: deque[float] = deque(maxlen=3)  # the last readings (full means three in a row)
         self._last_pct: float | None = None
+        self.release = 0.05 * estimator.model.capacity  # a rise smaller than this is noise (see _steady)
         self._trip = -1                              # the planner's trip the count below is for
         self._trip_start: tuple[float, float] = (0.0, 0.0)  # its energy, and the model's units used, at its start
 
@@ -53,8 +54,22 @@ class Gauge:
         hold is paid at the model's own drain per second: a noisy gauge's learned rate is noisy
         too, and held back on every decision it made a 3-trip mission take 7.
         """
-        planner.set_energy_left(self.energy.energy_left(self._model_left(planner)))
+        planner.set_energy_left(self._steady(planner.energy_left, self.energy.energy_left(self._model_left(planner))))
         planner.margin = max(self.energy.drain_rate() * 2 * typical_upload_s, self.energy.drain_per_s * typical_hold_s)
+
+    def _steady(self, carried: float, measured: float) -> float:
+        """The planner's new energy: the measured figure when it is lower than what the planner
+        carries (the last figure less the model's cost since), or higher by more than
+        ``release``; else the carried one.
+
+        A figure that follows every reading goes up and down by a percent's worth each time the
+        gauge ticks, the retreat at the end of the planned leg moves with it, and the plan turns
+        away from the uploaded mission: 31 holds on the paper run, not 12. Only a rise as big as
+        a misjudged ratio (tens of units) is let through.
+        """
+        if measured < carried or measured > carried + self.release:
+            return measured
+        return carried
 
     def _model_left(self, planner: EpsilonStarPlus) -> float:
         """The trip's energy by the model alone: what it had at the trip's start less the

@@ -145,7 +145,8 @@ class _Planner:
 
 def test_the_planners_energy_rises_again_when_the_battery_says_it_was_too_low():
     """A moment when the battery looked low (the dive made the first metres dear) must not stay for
-    the whole trip: the planner's energy is the battery's figure now, under this trip's model count."""
+    the whole trip: the planner's energy is the battery's figure now, under this trip's model count
+    (a rise within ``release`` of what it carries is noise, and kept out: see Gauge._steady)."""
     from epsplus_agent.events import EventLog
     from epsplus_agent.gauge import Gauge
     from epsplus_agent.options import RunStats
@@ -165,5 +166,6 @@ def test_the_planners_energy_rises_again_when_the_battery_says_it_was_too_low():
         gauge.plan_with(planner, 0.0, 0.0)
         seen[m] = planner.energy_left
     assert seen[10] == 40.0                       # 80 units left at twice the model's cost a metre
-    assert abs(seen[40] - 57.5 / (42.5 / 40)) < 1e-9  # then the battery's figure (not 40 less 30 metres)
-    assert seen[80] == 20.0                       # and never more than the model allows
+    measured = 57.5 / (42.5 / 40)                  # then the battery's figure, to within a rise
+    assert measured - gauge.release <= seen[40] <= measured   # too small to pass for news (not 40 less 30 m)
+    assert 20.0 - gauge.release <= seen[80] <= 20.0   # and never more than the model allows
