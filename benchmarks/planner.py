@@ -82,8 +82,14 @@ def decisions(result) -> tuple[float, float, float, float]:
     return float(np.median(d)), float(np.percentile(d, 99)), float(d.max()), float(wall)
 
 
-def plan_wall(map_path: Path, dock, picture: bool) -> tuple[float, float]:
-    """Wall and CPU seconds of a fresh ``epsplus-agent plan`` process."""
+def plan_wall(map_path: Path, dock, picture: bool, runs: int = 3) -> tuple[float, float]:
+    """Wall and CPU seconds of a fresh ``epsplus-agent plan`` process: the median of ``runs``
+    (one run on a 2-core machine is off by a third whenever anything else wakes up)."""
+    times = sorted(_plan_once(map_path, dock, picture) for _ in range(runs))
+    return times[len(times) // 2]
+
+
+def _plan_once(map_path: Path, dock, picture: bool) -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, "-m", "epsplus_agent.cli", "plan", "--map", str(map_path), "--out", out]
         if dock is not None:

@@ -81,6 +81,10 @@ class _Socket:
                 s.detach()
         return None if self.peer is None else (self.local, self.peer)
 
+    def settled(self) -> bool:
+        """Will :meth:`ends` never change again (connected, or never a TCP connection)?"""
+        return self._never or self.peer is not None
+
     def counts(self) -> tuple[int, int]:
         """(bytes received, bytes sent once) by this TCP socket."""
         raw = self._sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, 256)
@@ -102,16 +106,19 @@ class _LockstepSelector(selectors.BaseSelector):
         self._real = selectors.DefaultSelector()
         self._loop = loop
         self._sockets: dict[int, _Socket] = {}
+        self._pairs: list[tuple[_Socket, _Socket]] | None = None  # see _match
 
     # -- the BaseSelector interface, delegated ------------------------------------------------
     def register(self, fileobj, events, data=None):
         key = self._real.register(fileobj, events, data)
         self._sockets[key.fd] = _Socket(key.fd)
+        self._pairs = None
         return key
 
     def unregister(self, fileobj):
         key = self._real.unregister(fileobj)
         gone = self._sockets.pop(key.fd, None)
+        self._pairs = None
         if gone is not None:
             gone.close()
         return key
@@ -147,18 +154,28 @@ class _LockstepSelector(selectors.BaseSelector):
 
     def _in_flight(self) -> bool:
         """Has a watched TCP socket sent bytes its peer (also watched, also ours) has not received?"""
-        pairs = [(s, e) for s in self._sockets.values() if (e := s.ends()) is not None]
-        by_local = {local: s for s, (local, _peer) in pairs}
-        for s, (_local, peer) in pairs:
-            other = by_local.get(peer)
-            if other is None:
-                continue  # the far end is not ours (a vehicle, a ground station): nothing to wait for
+        pairs = self._pairs if self._pairs is not None else self._match()
+        counts: dict[int, tuple[int, int]] = {}
+        for s, other in pairs:
             try:
-                if s.counts()[1] > other.counts()[0]:
-                    return True
+                sent = (counts.get(s.fd) or counts.setdefault(s.fd, s.counts()))[1]
+                received = (counts.get(other.fd) or counts.setdefault(other.fd, other.counts()))[0]
             except OSError:
                 continue
+            if sent > received:
+                return True
         return False
+
+    def _match(self) -> list[tuple[_Socket, _Socket]]:
+        """The watched sockets whose peer is watched too, as (socket, its peer). Kept until a
+        descriptor comes or goes, once no watched socket may still connect: matching them on
+        every turn of the loop was a tenth of a whole simulation's time."""
+        ends = {s: s.ends() for s in self._sockets.values()}
+        by_local = {e[0]: s for s, e in ends.items() if e is not None}
+        pairs = [(s, by_local[e[1]]) for s, e in ends.items() if e is not None and e[1] in by_local]
+        if all(e is not None or s.settled() for s, e in ends.items()):
+            self._pairs = pairs
+        return pairs
 
 
 class VirtualTimeLoop(asyncio.SelectorEventLoop):

@@ -4,7 +4,8 @@ The first part of the agent's data flow (perception -> gauge -> legs -> takeover
 Every message the vehicle sends comes here. Nothing positional is believed before the EKF has a
 position (:mod:`readiness`); after that, poses go to the odometer and the track (the cells the
 vehicle entered: what coverage *is*, :mod:`track`), battery readings to the gauge, and sonar
-sweeps, placed at the pose and heading of their own instant, become planner observations.
+sweeps, placed at the pose and heading of their own instant, add to the mission's evidence
+(:mod:`evidence`), whose verdicts become planner observations.
 """
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ from . import clock
 from .geometry import Cell, GridFrame
 from .options import AgentError, AgentOptions, RunStats
 from .readiness import WATCHED as READINESS_MESSAGES, Readiness
-from .sonar import Observation, VirtualSonar, readings_to_cells
+from .evidence import Evidence
+from .sonar import Observation, VirtualSonar, sweep_counts
 from .telemetry import BatteryReading, Pose, RangeReading, Telemetry
 from .track import TrackCells
 
@@ -43,6 +45,7 @@ class Perception:
         self.telemetry = Telemetry()
         self.readiness = Readiness()
         self.track_cells = TrackCells(frame, shape)
+        self.evidence = Evidence(shape)   # every sweep's echoes and passes, cell by cell
         self.track: deque[tuple[float, float, float]] = deque(maxlen=4096)  # north, east, odometer
         self.segment = "coverage"
         self.pending = NOTHING     # seen since it was last taken (a new leg was planned)
@@ -104,7 +107,7 @@ class Perception:
         self._on_readings(sweep)
 
     def _on_readings(self, readings: list[RangeReading]) -> None:
-        obs = readings_to_cells(readings, self.telemetry.place, self.frame, self.shape, self.opts.sonar_tolerance_m)
+        obs = self.evidence.add(*sweep_counts(readings, self.telemetry.place, self.frame, self.opts.sonar_tolerance_m))
         if not obs.free and not obs.obstacles:
             return
         if self.observe(obs.free, obs.obstacles):

@@ -42,12 +42,26 @@ def readings_to_cells(
     Where beams disagree about a cell, they are weighed (:func:`sweep.sweep_evidence`): the
     cell is an obstacle if the echoes blaming it outweigh the beams that passed through it,
     and free only if no echo blames it; a tie leaves it unknown, which the planner treats as
-    blocked. A single echo is believed: an obstacle seen by one beam is an obstacle. But a
-    short echo (range noise beyond the tolerance, a spurious echo) lands on a free cell the
-    other beams of the sweep see through; since the planner's obstacles are permanent, letting
-    it win would wall off free water for good (around the dock, it boxed the vehicle in).
+    blocked. But a short echo (range noise beyond the tolerance, a spurious echo) lands on a
+    free cell the other beams of the sweep see through; since the planner's obstacles are
+    permanent, letting it win would wall off free water for good (around the dock, it boxed
+    the vehicle in). Over a mission, :class:`evidence.Evidence` weighs every sweep together.
     """
-    rows, cols = shape
+    passes, blames = sweep_counts(readings, place, frame, tolerance_m)
+    inside = lambda c: 0 <= c[0] < shape[0] and 0 <= c[1] < shape[1]  # noqa: E731
+    obstacles = frozenset(c for c, w in blames.items() if w > passes[c] and inside(c))
+    free = frozenset(c for c in passes if c not in blames and inside(c))
+    return Observation(free, obstacles)
+
+
+def sweep_counts(
+    readings: Iterable[RangeReading],
+    place: Callable[[RangeReading], tuple[Pose, float] | None],
+    frame: GridFrame,
+    tolerance_m: float = 0.05,
+) -> tuple[Counter, Counter]:
+    """Per-cell beams that passed through and echoes that blamed it, over a batch of readings
+    (see :func:`readings_to_cells`); cells may lie off the grid."""
     passes: Counter = Counter()
     blames: Counter = Counter()
     groups: dict[tuple[float, float, bool], list[RangeReading]] = {}
@@ -65,10 +79,7 @@ def readings_to_cells(
                             tolerance_m / frame.cell_m)
         passes.update(ev.passes)
         blames.update(ev.blames)
-    inside = lambda c: 0 <= c[0] < rows and 0 <= c[1] < cols  # noqa: E731
-    obstacles = frozenset(c for c, w in blames.items() if w > passes[c] and inside(c))
-    free = frozenset(c for c in passes if c not in blames and inside(c))
-    return Observation(free, obstacles)
+    return passes, blames
 
 
 @dataclass(frozen=True)

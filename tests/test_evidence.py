@@ -1,0 +1,62 @@
+"""Sonar evidence over a mission: one stray echo must not wall off a doorway for good."""
+from collections import Counter
+
+import numpy as np
+
+from epsplus_agent.evidence import Evidence
+from epsplus_agent.geometry import GridFrame
+from epsplus_agent.sonar import sweep_counts
+from epsplus_agent.sweep import cast_rays
+from epsplus_agent.telemetry import Pose, RangeReading
+
+
+def test_one_echo_is_not_yet_a_wall_and_never_a_way_through():
+    ev = Evidence((5, 5))
+    once = ev.add(Counter(), Counter({(2, 2): 1.0}))
+    assert (2, 2) not in once.obstacles and (2, 2) not in once.free   # unknown: blocked, not a wall
+    twice = ev.add(Counter(), Counter({(2, 2): 1.0}))
+    assert (2, 2) in twice.obstacles
+
+
+def test_a_stray_echo_among_many_beams_through_leaves_the_cell_free():
+    ev = Evidence((5, 5))
+    first = ev.add(Counter({(1, 1): 1}), Counter({(1, 1): 1.0}))        # a short echo, one beam through
+    assert (1, 1) not in first.free and (1, 1) not in first.obstacles
+    later = ev.add(Counter({(1, 1): 3}), Counter())                     # three more sweeps see through
+    assert (1, 1) in later.free
+
+
+def test_cells_off_the_grid_are_left_out():
+    ev = Evidence((3, 3))
+    obs = ev.add(Counter({(-1, 0): 5, (0, 0): 1}), Counter({(3, 3): 2.0}))
+    assert obs.free == frozenset({(0, 0)}) and obs.obstacles == frozenset()
+
+
+def _sweep(blocked: np.ndarray, frame: GridFrame, north: float, east: float, noise: np.random.Generator):
+    """72 beams from (north, east), each echo's range off by 2 cm of noise, as the emulator's sonar."""
+    origin = frame.local_to_grid(north, east)
+    bearings = [i * 5.0 for i in range(72)]
+    dist = cast_rays(blocked, origin, bearings, 5.0) + noise.normal(0, 0.02, 72)
+    pose = Pose(0.0, north, east, 0.0, 0.0)
+    readings = [RangeReading(0.0, b, float(d), 5.0, False) for b, d in zip(bearings, dist)]
+    return sweep_counts(readings, lambda r: (pose, r.bearing_deg), frame, 0.05)
+
+
+def test_a_doorway_swept_again_and_again_stays_open_and_its_posts_are_walls():
+    """A wall across a 9 x 9 basin with a one-cell door, swept from twenty places with range
+    noise: the door ends free (the vehicle can go through) and the wall's cells obstacles."""
+    blocked = np.zeros((9, 9), dtype=bool)
+    blocked[4, :] = True
+    blocked[4, 4] = False                                   # the door
+    frame = GridFrame((8, 0), 1.0)
+    ev, noise = Evidence(blocked.shape), np.random.default_rng(7)
+    free, walls = set(), set()
+    for k in range(20):
+        north, east = 0.5 + (k % 5) * 0.4, 1.0 + k * 0.3       # in the bottom half, moving about
+        obs = ev.add(*_sweep(blocked, frame, north, east, noise))
+        walls |= obs.obstacles
+        free = (free | obs.free) - obs.obstacles
+        walls -= obs.free
+    assert (4, 4) in free and (4, 4) not in walls
+    assert {(4, 3), (4, 5)} <= walls
+    assert not walls - {tuple(c) for c in np.argwhere(blocked)}, "a free cell was called a wall"
