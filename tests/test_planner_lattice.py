@@ -51,6 +51,20 @@ def _reference_distances(blocked: np.ndarray, source) -> np.ndarray:
     return d.reshape(rows, cols)
 
 
+def _grown_in_batches(lat, home, free, rng, max_batch):
+    """Free the cells in a random order, a random batch of 1 to ``max_batch - 1`` at a time, and
+    tell the field each batch; yields the cells freed so far after each batch."""
+    order = [free[i] for i in rng.permutation(len(free))]
+    k = 0
+    while k < len(order):
+        batch = order[k:k + int(rng.integers(1, max_batch))]
+        for cell in batch:
+            lat.set_free(cell, True)
+        home.added(batch)
+        k += len(batch)
+        yield order[:k]
+
+
 @settings(max_examples=60, deadline=None)
 @given(grids(), st.integers(0, 2**31 - 1))
 def test_home_field_grown_cell_by_cell_is_exact_and_equals_its_rebuild(grid, seed):
@@ -62,16 +76,10 @@ def test_home_field_grown_cell_by_cell_is_exact_and_equals_its_rebuild(grid, see
         return
     rng = np.random.default_rng(seed)
     source = free[int(rng.integers(len(free)))]
-    order = [free[i] for i in rng.permutation(len(free))]
     lat = _lattice(np.ones_like(blocked))
     grown = HomeField(lat, source)
-    k = 0
-    while k < len(order):
-        batch = order[k:k + int(rng.integers(1, 6))]
-        for cell in batch:
-            lat.set_free(cell, True)
-        grown.added(batch)
-        k += len(batch)
+    for _ in _grown_in_batches(lat, grown, free, rng, 6):
+        pass
     fresh = HomeField(lat, source)
     fresh.rebuild()
     ref = _reference_distances(blocked, source)
@@ -143,17 +151,10 @@ def test_shared_ways_home_equal_each_way_found_alone_as_the_field_grows(grid, se
         return
     rng = np.random.default_rng(seed)
     source = free[int(rng.integers(len(free)))]
-    order = [free[i] for i in rng.permutation(len(free))]
     lat = _lattice(np.ones_like(blocked))
     home = HomeField(lat, source)
-    k = 0
-    while k < len(order):
-        batch = order[k:k + int(rng.integers(1, 8))]
-        for cell in batch:
-            lat.set_free(cell, True)
-        home.added(batch)
-        k += len(batch)
-        for cell in (order[i] for i in rng.permutation(k)):
+    for known in _grown_in_batches(lat, home, free, rng, 8):
+        for cell in (known[i] for i in rng.permutation(len(known))):
             alone = HomeField(lat, source)  # nothing shared: a fresh field for every question
             alone.rebuild()
             path = alone.path(cell)

@@ -278,9 +278,7 @@ def nearest(lat: Lattice, start: Cell, goals: np.ndarray, rank: Callable[[int], 
     lowest lower bound of the cost (octile distance, or the difference of home distances when
     that is larger) is reached by A* instead: nearly the same goal at a fraction of the work.
     """
-    width, free = lat.width, lat.free
-    orth, diag = lat.orth, lat.diag
-    hd = home.d
+    width, hd = lat.width, home.d
     s = lat.index(start)
     flat_goals = goals.ravel()
     cols = lat.shape[1]
@@ -297,22 +295,34 @@ def nearest(lat: Lattice, start: Cell, goals: np.ndarray, rank: Callable[[int], 
             return dist[i], [lat.cell(k) for k in reversed(descend(lat, dist, i, s))]
         if len(done) > budget:
             return _far_goal(lat, start, goals, home, homeward, rank)
-        a0, b0 = counts[i]
-        for o in orth:
-            j = i + o
-            if free[j] and j not in done:
-                v = (a0 + 1) + b0 * SQRT2
-                if v < dist.get(j, _INF) - _TOL:
-                    dist[j], counts[j] = v, (a0 + 1, b0)
-                    heapq.heappush(heap, ((v + hd[j]) if homeward else v, rank(j), j))
-        for o, s1, s2 in diag:
-            j = i + o
-            if free[j] and free[i + s1] and free[i + s2] and j not in done:
-                v = a0 + (b0 + 1) * SQRT2
-                if v < dist.get(j, _INF) - _TOL:
-                    dist[j], counts[j] = v, (a0, b0 + 1)
-                    heapq.heappush(heap, ((v + hd[j]) if homeward else v, rank(j), j))
+        for j, v in _improved(lat, i, dist, counts, done):
+            heapq.heappush(heap, ((v + hd[j]) if homeward else v, rank(j), j))
     return None
+
+
+def _improved(lat: Lattice, i: int, dist: dict, counts: dict, done: set):
+    """The neighbours of node ``i`` that a search (Dijkstra, A*) reaches more cheaply through it,
+    with their new distance, recorded in ``dist`` and ``counts`` as they are yielded.
+
+    Distances are counted as (straight steps, diagonal steps) and summed only at the end, so two
+    ways of the same length compare equal exactly: the tie-breaks above depend on it.
+    """
+    free = lat.free
+    a0, b0 = counts[i]
+    for o in lat.orth:
+        j = i + o
+        if free[j] and j not in done:
+            v = (a0 + 1) + b0 * SQRT2
+            if v < dist.get(j, _INF) - _TOL:
+                dist[j], counts[j] = v, (a0 + 1, b0)
+                yield j, v
+    for o, s1, s2 in lat.diag:
+        j = i + o
+        if free[j] and free[i + s1] and free[i + s2] and j not in done:
+            v = a0 + (b0 + 1) * SQRT2
+            if v < dist.get(j, _INF) - _TOL:
+                dist[j], counts[j] = v, (a0, b0 + 1)
+                yield j, v
 
 
 def octile(a: Cell, b: Cell) -> float:
@@ -348,7 +358,7 @@ def astar(lat: Lattice, start: Cell, goal: Cell, home: "HomeField") -> tuple[flo
     """Shortest lattice path ``start`` -> ``goal`` (length, cells), guided by the larger of the
     octile distance and the difference of home distances (neither overestimates); among equal
     estimates the node nearer the goal as the crow flies goes first."""
-    width, free, orth, diag, hd = lat.width, lat.free, lat.orth, lat.diag, home.d
+    width, hd = lat.width, home.d
     s, g = lat.index(start), lat.index(goal)
     hg, gr, gc = hd[g], goal[0] + 1, goal[1] + 1
     k = SQRT2 - 1.0
@@ -370,19 +380,6 @@ def astar(lat: Lattice, start: Cell, goal: Cell, home: "HomeField") -> tuple[flo
         if i == g:
             return dist[g], [lat.cell(k) for k in reversed(descend(lat, dist, g, s))]
         done.add(i)
-        a0, b0 = counts[i]
-        for o in orth:
-            j = i + o
-            if free[j] and j not in done:
-                v = (a0 + 1) + b0 * SQRT2
-                if v < dist.get(j, _INF) - _TOL:
-                    dist[j], counts[j] = v, (a0 + 1, b0)
-                    heapq.heappush(heap, key(j, v))
-        for o, s1, s2 in diag:
-            j = i + o
-            if free[j] and free[i + s1] and free[i + s2] and j not in done:
-                v = a0 + (b0 + 1) * SQRT2
-                if v < dist.get(j, _INF) - _TOL:
-                    dist[j], counts[j] = v, (a0, b0 + 1)
-                    heapq.heappush(heap, key(j, v))
+        for j, v in _improved(lat, i, dist, counts, done):
+            heapq.heappush(heap, key(j, v))
     return None
