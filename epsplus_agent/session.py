@@ -106,7 +106,7 @@ class Progress:
         self._next = (pct // self.every + 1) * self.every
         b = agent.telemetry.battery
         battery = "?" if b is None or b.remaining_pct is None else f"{b.remaining_pct:.0f} %"
-        print(f"  coverage {pct:5.1f} %  trip {agent.planner.trips + 1:2d}  battery {battery:>5}"
+        print(f"  coverage {pct:5.1f} %  trip {agent.planner.trips:2d}  battery {battery:>5}"
               f"  uploads {agent.stats.uploads}", file=self.stream, flush=True)
 
 
