@@ -156,12 +156,17 @@ class Replanner:
     def _log_decisions(self, old: list[Step], leg: list[Step]) -> None:
         self.stats.replans += 1
         kinds = {s.segment for s in leg}
-        first_retreat = next((s for s in leg if s.segment == "retreat"), None)
-        if first_retreat and not any(s.segment == "retreat" for s in old):
+        turn = next((i for i, s in enumerate(leg) if s.segment == "retreat"), None)
+        if turn is not None and not any(s.segment == "retreat" for s in old):
+            # planned ahead, often a whole leg before the vehicle gets there: say where it turns
+            # home and with what, not only where the vehicle is now (on the dock, at the start)
             self.stats.retreats += 1
-            self.events.emit("retreat", at=list(self.planner.position), energy_left=self.planner.energy_left,
-                             battery_pct=self.senses.battery_pct(),
-                             why="energy left would not cover the next waypoint and the way home")
+            before = leg[turn - 1] if turn else None
+            self.events.emit("retreat", at=list(self.planner.position), turns_at=list(before.cell if before else
+                                                                               self.planner.position),
+                             steps_ahead=turn, energy_left=before.energy_left if before else self.planner.energy_left,
+                             energy_now=self.planner.energy_left, battery_pct=self.senses.battery_pct(),
+                             why="energy left there would not cover the next waypoint and the way home")
         self.events.emit("plan", steps=[list(s.cell) for s in leg], segments=sorted(kinds),
                          energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg",
                          plan_ms=round(self._plan_ms, 1))
