@@ -116,7 +116,7 @@ def test_a_ground_station_on_the_emulators_second_port_follows_the_mission(tmp_p
     assert texts[0].startswith("Agent ready at dock")
     assert texts[-1] == f"Coverage finished: {summary['trips']} trips, on dock"
     assert sum(t.startswith("Docked: trip") for t in texts) == summary["trips"] - 1
-    assert any(t.startswith("Leg planned") for t in texts) and any(t.startswith("Retreat planned") for t in texts)
+    assert any(t.startswith("Leg planned") for t in texts) and any(t.startswith("Retreat in ") for t in texts)
     assert any(t.startswith("Charged") for t in texts)
     coverage = gcs.series("COV_PCT")
     assert coverage == sorted(coverage) and coverage[-1] == pytest.approx(100.0)  # the track's, never falling
