@@ -73,6 +73,11 @@ class GroundStation:
                 msg = m.recv_match(blocking=True, timeout=0.05)
                 if msg is not None and msg.get_type() != "BAD_DATA":
                     self._record(msg, time.monotonic() - t0)
+            # what the vehicle sent before it stopped is in the socket already: read it all (told
+            # to stop the moment the mission ended, the thread once missed the last text under load)
+            while (msg := m.recv_match(blocking=True, timeout=0.2)) is not None:
+                if msg.get_type() != "BAD_DATA":
+                    self._record(msg, time.monotonic() - t0)
         finally:
             m.close()
 
