@@ -19,6 +19,7 @@ not repeated within ``repeat_s``. Read-only: it sends nothing the vehicle acts o
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -98,10 +99,8 @@ class GcsReporter:
             self.agent.events.listeners.remove(self.on_event)
         if self._task is not None:
             self._task.cancel()
-            try:
+            with contextlib.suppress(asyncio.CancelledError):
                 await self._task
-            except asyncio.CancelledError:
-                pass
         self.send_values()
 
     def on_event(self, event: dict) -> None:

@@ -6,11 +6,16 @@ about the vehicle.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+from typing import TYPE_CHECKING
 
 from epsplus_agent.errors import UserError
 from epsplus_agent.tlog import TlogWriter
 
 from .transport import InProcessPeer, make_endpoint
+
+if TYPE_CHECKING:
+    from .emulator import Emulator
 
 
 class Running:
@@ -33,10 +38,8 @@ class Running:
     async def stop(self) -> None:
         if self._task is not None:
             self._task.cancel()
-            try:
+            with contextlib.suppress(asyncio.CancelledError):
                 await self._task
-            except asyncio.CancelledError:
-                pass
             self._task = None
         for ep in self._endpoints:
             await ep.close()
