@@ -16,76 +16,32 @@ over known-free cells, the home field kept up to date incrementally) pulled taut
 vehicle's clearance (:mod:`segments`). The home field's distance bounds the taut way home, so
 most checks are one lookup; only when the bound is not good enough is the taut path built.
 
+The planner is split by job: :mod:`config` (the configuration and the steps), :mod:`knowledge`
+(what the planner knows, and the ways home on it), :mod:`trips` (where a trip starts) and
+:mod:`state` (copies and saved state) are mixed into the class here, which keeps the decision
+loop and the energy monitor.
+
 Pure and deterministic: no clocks, no randomness, no I/O.
 """
 from __future__ import annotations
 
-import base64
 import math
-from dataclasses import asdict, dataclass, field
-from typing import Iterable
 
 import numpy as np
 
 from ..geometry import Cell
 from . import etm, wavefront
-from .energy import EnergyModel
-from .grid import E, O, U, Grid
-from .lattice import HomeField, Lattice, astar
+from .config import _EPS, STRATEGIES, PlannerConfig, Step
+from .grid import U, Grid
+from .knowledge import Knowledge
+from .lattice import HomeField, Lattice
 from .maps import Maps
-from .segments import pull_taut, segment_clear
+from .segments import segment_clear
+from .state import SavedState
+from .trips import Trips
 from .visibility import Visibility, path_length
 
-_EPS = 1e-9
-STRATEGIES = ("epsplus", "resume", "wavefront")
-
-
-@dataclass(frozen=True)
-class PlannerConfig:
-    shape: tuple[int, int]
-    dock: Cell
-    cell_m: float = 1.0
-    energy: EnergyModel = field(default_factory=EnergyModel)
-    strategy: str = "wavefront"  # see docs/algorithm.md: "epsplus" is the paper's ε*+
-    level0_radius: int = 3
-    coarse_radius: int = 1
-    turn_weight: float = 1 / 90  # C_Tu per degree, with C_Tr = 1 per cell
-    restart: str = "plateau"  # "plateau" (default) or "coarse" (paper-literal p_U*mean(B) climb)
-
-    def __post_init__(self) -> None:
-        rows, cols = self.shape
-        if rows <= 0 or cols <= 0:
-            raise ValueError(f"grid shape must be positive, got {self.shape}")
-        if not (0 <= self.dock[0] < rows and 0 <= self.dock[1] < cols):
-            raise ValueError(f"dock {self.dock} is outside the {rows} x {cols} grid")
-        if not self.cell_m > 0:
-            raise ValueError(f"cell size must be positive, got {self.cell_m}")
-        if self.strategy not in STRATEGIES:
-            raise ValueError(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
-        if self.restart not in ("plateau", "coarse"):
-            raise ValueError(f"restart must be 'plateau' or 'coarse', got {self.restart!r}")
-        if self.level0_radius < 1 or self.coarse_radius < 1:
-            raise ValueError("neighbourhood radii must be >= 1")
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["shape"], d["dock"] = list(self.shape), list(self.dock)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "PlannerConfig":
-        d = dict(d)
-        d["shape"], d["dock"] = tuple(d["shape"]), tuple(d["dock"])
-        d["energy"] = EnergyModel(**d["energy"])
-        return cls(**d)
-
-
-@dataclass(frozen=True)
-class Step:
-    cell: Cell
-    segment: str  # "coverage" | "advance" | "retreat"
-    energy_left: float  # model energy left on arrival
-    covers: bool  # the cell is tasked (marked explored) on arrival
+__all__ = ["STRATEGIES", "EpsilonStarPlus", "PlannerConfig", "Step"]
 
 
 def _orth(cell: Cell) -> list[Cell]:
@@ -97,7 +53,7 @@ def _dist(a: Cell, b: Cell) -> float:
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
-class EpsilonStarPlus:
+class EpsilonStarPlus(Knowledge, Trips, SavedState):
     """The online planner. Feed it observations, ask it for steps, recharge it at the dock."""
 
     def __init__(self, config: PlannerConfig) -> None:
@@ -138,194 +94,6 @@ class EpsilonStarPlus:
         self._safe: tuple[Cell, list[Cell]] | None = None  # a checked way home from a cell
         self._set_known_free(self.dock)
 
-    # --- knowledge updates -------------------------------------------------------------
-    def _set_known_free(self, cell: Cell) -> None:
-        g = self.grid
-        if g.states[cell] == O or g.sensed[cell]:
-            return
-        g.sensed[cell] = True
-        if g.blocked[cell]:
-            g.blocked[cell] = False
-            self.epoch += 1
-            self._changed.append(cell)
-        if g.states[cell] == U and not g.excluded[cell]:
-            g.target[cell] = True
-            self.maps.change(cell, 0, +1)
-
-    def _set_obstacle(self, cell: Cell) -> bool:
-        g = self.grid
-        if g.states[cell] != U:
-            return False  # already O, or explored (the vehicle has been there: it is free)
-        if g.target[cell]:
-            g.target[cell] = False
-            self.maps.change(cell, 0, -1)
-        if not g.excluded[cell]:
-            self.maps.change(cell, -1, 0)
-        g.excluded[cell] = False
-        g.states[cell] = O
-        if g.sensed[cell]:
-            self.vis.obstacle_on_free()
-        g.sensed[cell] = False
-        if not g.blocked[cell]:
-            g.blocked[cell] = True
-            self._changed.append(cell)
-            self._lost_free = True
-        return True
-
-    def _set_explored(self, cell: Cell) -> None:
-        g = self.grid
-        self._set_known_free(cell)
-        if g.states[cell] != U:
-            return
-        if g.target[cell]:
-            g.target[cell] = False
-            self.maps.change(cell, 0, -1)
-        if not g.excluded[cell]:
-            self.maps.change(cell, -1, 0)
-        g.excluded[cell] = False
-        self.deferred.pop(cell, None)
-        self.beyond.pop(cell, None)
-        g.states[cell] = E
-        self.covered += 1
-        self.trip_covered += 1
-
-    def _fields(self) -> HomeField:
-        """The home field, brought up to date with what the grid learnt since the last call."""
-        if self._changed:
-            if not self._own_fields:
-                self.lattice = self.lattice.clone()
-                self.home = self.home.clone(self.lattice)
-                self._own_fields = True
-            blocked = self.grid.blocked
-            for cell in self._changed:
-                self.lattice.set_free(cell, not blocked[cell])
-            if self._lost_free:
-                self.home.rebuild()
-            else:
-                self.home.added(self._changed)
-            self._changed, self._lost_free = [], False
-        return self.home
-
-    def _taut_home(self, cell: Cell) -> list[Cell] | None:
-        """The lattice's shortest way home from ``cell``, pulled taut (cell first, dock last).
-
-        The home field shares the work between cells whose ways home merge: a trip's start
-        re-checks every far target given up before (19 of them at once on a spiral, 13 ms when
-        each way was walked and pulled taut from scratch)."""
-        return self._fields().taut_path(cell)
-
-    def _taut_way(self, a: Cell, b: Cell) -> list[Cell] | None:
-        """The lattice's shortest way from ``a`` to ``b`` (A*), pulled taut; None if none is known."""
-        home = self._fields()
-        if not (self.lattice.is_free(a) and self.lattice.is_free(b)):
-            return None
-        if a == b:
-            return [a]
-        found = astar(self.lattice, a, b, home)
-        return None if found is None else pull_taut(self.lattice.clear, found[1])
-
-    def _rank(self):
-        """Tie order of lattice indices for the wavefront: highest B first, then row-major."""
-        field, width, size = self.maps.field, self.lattice.width, self.lattice.size
-        return lambda i: -int(field[i // width - 1, i % width - 1]) * size + i
-
-    def uncover(self, cell: Cell) -> bool:
-        """The vehicle never entered ``cell``, which a step marked explored: make it a target again.
-
-        The plan said the step would cover it; what the vehicle flew says otherwise. True if
-        the cell was explored (it is unexplored, and a target, now).
-        """
-        g = self.grid
-        if g.states[cell] != E:
-            return False
-        g.states[cell] = U
-        self.maps.change(cell, +1, +1)
-        g.target[cell] = True
-        self.covered -= 1
-        self.trip_covered = max(self.trip_covered - 1, 0)
-        return True
-
-    def _exclude(self, cell: Cell, book: dict[Cell, int]) -> None:
-        g = self.grid
-        if g.states[cell] != U or g.excluded[cell]:
-            return
-        if g.target[cell]:
-            g.target[cell] = False
-            self.maps.change(cell, 0, -1)
-        self.maps.change(cell, -1, 0)
-        g.excluded[cell] = True
-        book[cell] = self.epoch
-
-    def _revive(self, book: dict[Cell, int]) -> bool:
-        """Give excluded cells another chance if the map grew since they were given up."""
-        stale = [c for c, ep in book.items() if ep < self.epoch]
-        for cell in stale:
-            del book[cell]
-            g = self.grid
-            g.excluded[cell] = False
-            self.maps.change(cell, +1, 0)
-            if g.sensed[cell]:
-                g.target[cell] = True
-                self.maps.change(cell, 0, +1)
-        return bool(stale)
-
-    def observe(self, free: Iterable[Cell], obstacles: Iterable[Cell]) -> bool:
-        """Cells seen free and cells seen as obstacles (iterables of (row, col), or (n, 2)
-        arrays). True if an obstacle was new."""
-        new = False
-        for cell in self._unknown(obstacles):
-            if cell != self.position:
-                new |= self._set_obstacle(cell)
-        for cell in self._unsensed(free):
-            self._set_known_free(cell)
-        self._fields()
-        return new
-
-    def _inside(self, cells: Iterable[Cell] | np.ndarray) -> np.ndarray:
-        if not isinstance(cells, np.ndarray):
-            cells = np.array(list(cells), dtype=np.int64)
-        arr = cells.astype(np.int64, copy=False).reshape(-1, 2)
-        rows, cols = self.grid.shape
-        return arr[(arr[:, 0] >= 0) & (arr[:, 0] < rows) & (arr[:, 1] >= 0) & (arr[:, 1] < cols)]
-
-    def _unsensed(self, cells: Iterable[Cell] | np.ndarray) -> list[Cell]:
-        """The cells inside the grid not yet known free or obstacle (a sweep repeats most)."""
-        arr, g = self._inside(cells), self.grid
-        new = arr[~g.sensed[arr[:, 0], arr[:, 1]] & (g.states[arr[:, 0], arr[:, 1]] != O)]
-        return [(int(r), int(c)) for r, c in new]
-
-    def _unknown(self, cells: Iterable[Cell] | np.ndarray) -> list[Cell]:
-        """The cells inside the grid still U, in order (a hit on a known cell changes nothing)."""
-        arr, g = self._inside(cells), self.grid
-        new = arr[g.states[arr[:, 0], arr[:, 1]] == U]
-        return [(int(r), int(c)) for r, c in new]
-
-    # --- public queries ----------------------------------------------------------------
-    @property
-    def states(self) -> np.ndarray:
-        return self.grid.states
-
-    @property
-    def sensed(self) -> np.ndarray:
-        return self.grid.sensed
-
-    def known_free(self, cell: Cell) -> bool:
-        return self.grid.known_free(cell)
-
-    def knows_all(self, rows: np.ndarray, cols: np.ndarray) -> bool:
-        """Whether every one of these cells is known free or obstacle."""
-        g = self.grid
-        return bool(np.all(g.sensed[rows, cols] | (g.states[rows, cols] == O)))
-
-    @property
-    def unreachable(self) -> int:
-        """U cells given up: sealed off (no known path) or beyond round-trip reach of E0."""
-        return len(self.deferred) + len(self.beyond)
-
-    def home_path(self, cell: Cell) -> list[Cell]:
-        """Shortest known-free polyline from ``cell`` to the dock, endpoints included ([] if none)."""
-        return self._taut_home(cell) or []
-
     @property
     def _wave(self) -> bool:
         return self.config.strategy == "wavefront"
@@ -362,92 +130,7 @@ class EpsilonStarPlus:
         self.done, self.etm_state = True, etm.FN  # coverage finished at the dock
         return None
 
-    def _start_trip(self) -> bool:
-        """Pick the trip's start and plan the advance. False if nothing is left to cover."""
-        self.trip_covered = 0
-        self._revive(self.deferred)  # cells seen before a way to them was known: try again
-        start = self._resume_start() if self.config.strategy == "resume" else None
-        if start is None:
-            start = self._restart()
-            if start is None:
-                return False
-        target, path = start
-        self.plan, self.goal, self.phase = path[1:] or [self.dock], target, "advance"
-        return True
-
-    def _resume_start(self) -> tuple[Cell, list[Cell]] | None:
-        cell = self.retreat_from
-        if cell is None or cell == self.dock or not self.last_trip_progressed:
-            return None
-        home = self._taut_home(cell)
-        if home is None or 2 * self._travel(path_length(home)) > self.energy.usable + _EPS:
-            return None
-        return cell, home[::-1]
-
-    @property
-    def last_trip_progressed(self) -> bool:
-        return getattr(self, "_progress", True)
-
-    def _restart(self) -> tuple[Cell, list[Cell]] | None:
-        """The strategy's start target with the taut way there, affordable both ways.
-
-        A candidate with no known way from the dock is deferred (sealed, or seen through a
-        crack), one whose round trip exceeds E0 is beyond reach; both are given up until the
-        known map has grown, and the next candidate is taken.
-        """
-        revived = False
-        while True:
-            cell = self._start_candidate()
-            if cell is None:
-                if not revived and (self._revive(self.deferred) | self._revive(self.beyond)):
-                    revived = True
-                    continue
-                return None
-            home = self._taut_home(cell)
-            if home is None:
-                self._exclude(cell, self.deferred)
-            elif 2 * self._travel(path_length(home)) > self.energy.usable + _EPS:
-                self._exclude(cell, self.beyond)
-            else:
-                return cell, home[::-1]
-
-    def _start_candidate(self) -> Cell | None:
-        if self._wave:
-            self.etm_state = etm.CP0
-            return self._closest_to_dock()
-        if self.config.restart == "coarse":
-            found = etm.escape_target(self.grid, self.maps, self.dock, self.config.coarse_radius)
-            if found is None:
-                return None
-            self.etm_state = etm.cp_level(found[0])
-            return found[1]
-        prefer = None
-        if self.retreat_from is not None:
-            dr = -1 if self.retreat_heading[0] < 0 else 1
-            prefer = (self.retreat_from[0] + dr, self.retreat_from[1])
-        self.etm_state = etm.cp_level(0)
-        return etm.plateau_target(self.grid, self.maps.field, self.dock, prefer)
-
-    def _closest_to_dock(self) -> Cell | None:
-        """The target with the shortest known way home (ties: highest B, then row-major); if no
-        target has one, all are deferred and None is returned."""
-        g = self.grid
-        if not self.maps.level(self.maps.top).n_t.any():
-            return None
-        r0, c0, dist = self._fields().window()
-        h, w = dist.shape
-        targets = g.target[r0:r0 + h, c0:c0 + w]  # targets are known free: all inside the window
-        open_ = targets & np.isfinite(dist)
-        if not open_.any():  # seen free, but no known way there from the dock (yet)
-            for r, c in np.argwhere(targets):
-                self._exclude((int(r) + r0, int(c) + c0), self.deferred)
-            return None
-        cells = np.argwhere(open_)
-        d = dist[cells[:, 0], cells[:, 1]]
-        cells += (r0, c0)
-        k = np.lexsort((cells[:, 1], cells[:, 0], -self.maps.field[cells[:, 0], cells[:, 1]], d))[0]
-        return int(cells[k, 0]), int(cells[k, 1])
-
+    # --- advances, retreats and arrivals ------------------------------------------------
     def _travel(self, cells: float) -> float:
         return self.energy.cost(cells * self.config.cell_m, "advance")
 
@@ -563,6 +246,11 @@ class EpsilonStarPlus:
             tasks = nxt == cell and etm.tasks_on_arrival(self.grid, nxt)
             return etm.Choice(nxt, tasks, etm.cp_level(level))
 
+    def _rank(self):
+        """Tie order of lattice indices for the wavefront: highest B first, then row-major."""
+        field, width, size = self.maps.field, self.lattice.width, self.lattice.size
+        return lambda i: -int(field[i // width - 1, i % width - 1]) * size + i
+
     def _choose_wave(self) -> etm.Choice | None:
         """The wavefront rule; a transit already under way is kept while its goal is a target
         and no target has turned up next to the vehicle."""
@@ -641,71 +329,3 @@ class EpsilonStarPlus:
             self._arrive_home()
             return [Step(self.dock, "retreat", self.energy_left, False)]
         return [self._travel_step() for _ in range(len(self.plan))]
-
-    # --- copies and saved state -----------------------------------------------------------------
-    def copy(self) -> "EpsilonStarPlus":
-        new = EpsilonStarPlus.__new__(EpsilonStarPlus)
-        new.__dict__.update(self.__dict__)
-        new.grid = self.grid.copy()
-        new.maps = self.maps.copy()
-        new.vis = self.vis.copy(new.grid.blocked)
-        new._changed = list(self._changed)
-        self._own_fields = new._own_fields = False
-        new.plan = list(self.plan)
-        new.deferred, new.beyond, new.lengths = dict(self.deferred), dict(self.beyond), dict(self.lengths)
-        return new
-
-    _ARRAYS = ("states", "sensed", "blocked", "excluded", "target")
-    _SCALARS = ("energy_left", "trips", "done", "needs_recharge", "phase", "etm_state", "trip_covered",
-                "covered", "epoch")
-
-    def to_dict(self) -> dict:
-        """Everything needed to carry on after a crash, as plain JSON types."""
-        d = {"config": self.config.to_dict(), "position": list(self.position), "heading": list(self.heading)}
-        d.update({k: getattr(self, k) for k in self._SCALARS})
-        d["arrays"] = {k: _pack(getattr(self.grid, k)) for k in self._ARRAYS}
-        d["plan"] = [list(c) for c in self.plan]
-        d["goal"] = list(self.goal) if self.goal is not None else None
-        d["retreat_from"] = list(self.retreat_from) if self.retreat_from is not None else None
-        d["retreat_heading"] = list(self.retreat_heading)
-        d["progress"] = self.last_trip_progressed
-        d["deferred"] = [[r, c, ep] for (r, c), ep in sorted(self.deferred.items())]
-        d["beyond"] = [[r, c, ep] for (r, c), ep in sorted(self.beyond.items())]
-        d["lengths"] = dict(self.lengths)
-        d["safe"] = None if self._safe is None else [list(self._safe[0]), [list(c) for c in self._safe[1]]]
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "EpsilonStarPlus":
-        p = cls(PlannerConfig.from_dict(d["config"]))
-        for k in cls._ARRAYS:
-            getattr(p.grid, k)[...] = _unpack(d["arrays"][k], p.grid.shape)
-        for k in cls._SCALARS:
-            setattr(p, k, d[k])
-        p.position, p.heading = tuple(d["position"]), tuple(d["heading"])
-        p.plan = [tuple(c) for c in d["plan"]]
-        p.goal = tuple(d["goal"]) if d["goal"] is not None else None
-        p.retreat_from = tuple(d["retreat_from"]) if d["retreat_from"] is not None else None
-        p.retreat_heading = tuple(d["retreat_heading"])
-        p._progress = d["progress"]
-        p.deferred = {(r, c): ep for r, c, ep in d["deferred"]}
-        p.beyond = {(r, c): ep for r, c, ep in d["beyond"]}
-        p.lengths = dict(d["lengths"])
-        safe = d.get("safe")
-        p._safe = None if safe is None else (tuple(safe[0]), [tuple(c) for c in safe[1]])
-        g = p.grid
-        p.maps.recount((g.states == U) & ~g.excluded, g.target)
-        p._changed, p._lost_free = [], False
-        for r, c in np.argwhere(~g.blocked):
-            p.lattice.set_free((int(r), int(c)), True)
-        p.home.rebuild()
-        return p
-
-
-def _pack(a: np.ndarray) -> str:
-    return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
-
-
-def _unpack(s: str, shape: tuple[int, int]) -> np.ndarray:
-    raw = np.frombuffer(base64.b64decode(s), dtype=np.uint8)
-    return raw.reshape(shape)
