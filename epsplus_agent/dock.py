@@ -12,7 +12,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .events import EventLog
 from .gauge import Gauge
-from .link.connection import MavConnection, enum_name
+from .link.connection import MavConnection
+from .link.dialect import enum_name
 from .options import AgentError, AgentOptions
 from .perception import Perception
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import clock as loop_clock
 from .decisions import INFO, Decision, describe, statustext
-from .link.connection import LinkError
+from .link.errors import LinkError
 from .status import figures
 
 NAMES = ("COV_PCT", "TRIP", "ENERGY", "CELLS_LEFT", "BATT_PCT")  # NAMED_VALUE_FLOAT names, <= 10 characters

@@ -20,7 +20,7 @@ from typing import Iterable, Sequence
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .geometry import Cell, GeoFrame, GridFrame
-from .link.mission_protocol import MissionItem
+from .link.mission_items import MissionItem
 from .options import VehicleOptions  # noqa: F401  (part of this module's interface)
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Sequence
 
 from epsplus_agent.errors import UserError
-from epsplus_agent.link.mission_protocol import GLOBAL_FRAMES, MissionItem
+from epsplus_agent.link.mission_items import GLOBAL_FRAMES, MissionItem
 
 WPL_HEADER = "QGC WPL 110"
 FIRMWARE_ARDUPILOT = 3

@@ -16,7 +16,8 @@ from .events import EventLog
 from .execution import AUTO, Execution
 from .geometry import Cell, GridFrame
 from .legs import Legs
-from .link.connection import CommandError, LinkError, MavConnection
+from .link.connection import MavConnection
+from .link.errors import CommandError, LinkError
 from .link.mission_protocol import MissionError
 from .mission import VehicleOptions
 from .options import AgentError, AgentOptions, RunStats

@@ -12,7 +12,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from . import clock
 from .events import EventLog
 from .geometry import GridFrame
-from .link.connection import LinkError, MavConnection
+from .link.connection import MavConnection
+from .link.errors import LinkError
 from .link.params import ParamChanges, ParamClient, ParamError
 from .options import AgentError, AgentOptions
 from .perception import Perception, pose_list

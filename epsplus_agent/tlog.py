@@ -70,7 +70,7 @@ class TlogWriter:
 
 def read_tlog(path: str | os.PathLike, types: set[str] | None = None) -> Iterator[tuple[float, object]]:
     """Yield (timestamp seconds, message) from a tlog, stopping quietly at a truncated end."""
-    from epsplus_agent.link.connection import mavutil  # sets up the MAVLink 2 dialect
+    from epsplus_agent.link.dialect import mavutil  # sets up the MAVLink 2 dialect
 
     if not Path(path).is_file():
         raise UserError(f"tlog {path} does not exist")

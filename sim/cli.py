@@ -107,7 +107,7 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
     if args.signing_key:
         import os
 
-        from epsplus_agent.link.connection import load_signing_key
+        from epsplus_agent.link.signing_keys import load_signing_key
 
         if os.sep in args.signing_key and not os.path.isfile(args.signing_key):
             raise UserError(f"--signing-key {args.signing_key}: no such file")  # not a passphrase typo

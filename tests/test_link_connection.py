@@ -12,7 +12,7 @@ import pytest
 from epsplus_agent.errors import UserError
 from epsplus_agent.link import (CommandError, LinkError, MavConnection, SigningTimestampStore,
                                 load_signing_key, mavlink, parse_connection_string)
-from epsplus_agent.link.connection import signing_now
+from epsplus_agent.link.signing_keys import signing_now
 from epsplus_agent.tlog import TlogWriter, read_tlog
 from test_link_peer import PeerConfig, ScriptedVehicle
 

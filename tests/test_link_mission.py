@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from epsplus_agent.errors import UserError
 from epsplus_agent.link import MavConnection, MissionClient, MissionError, MissionItem, MissionTiming, mavlink
 from epsplus_agent.link.ardupilot_items import stored as ardupilot_stored
-from epsplus_agent.link.mission_protocol import as_sent, mission_difference
+from epsplus_agent.link.mission_items import as_sent, mission_difference
 from test_link_peer import LossyUdpProxy, PeerConfig, ScriptedVehicle
 
 # Fast tests compress time: every protocol timeout, re-request interval and jitter is multiplied

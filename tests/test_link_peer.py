@@ -16,8 +16,9 @@ import time
 from dataclasses import dataclass, field
 
 from epsplus_agent.link.ardupilot_items import stored as ardupilot_stored
-from epsplus_agent.link.connection import mavlink, signing_now
-from epsplus_agent.link.mission_protocol import MissionItem
+from epsplus_agent.link.dialect import mavlink
+from epsplus_agent.link.signing_keys import signing_now
+from epsplus_agent.link.mission_items import MissionItem
 
 GLOBAL_FRAMES = {0, 3, 5, 6, 10, 11}
 

@@ -15,7 +15,7 @@ from pymavlink import mavutil
 
 import sim
 from epsplus_agent.link import LinkError, MavConnection, MissionClient, MissionError, MissionItem, MissionTiming, mavlink
-from epsplus_agent.link.connection import signing_now
+from epsplus_agent.link.signing_keys import signing_now
 from epsplus_agent.tlog import TlogWriter, read_tlog
 from epsplus_agent.world import map_from_text
 

@@ -28,7 +28,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 if TYPE_CHECKING:
-    from .mission_protocol import MissionItem
+    from .mission_items import MissionItem
 
 # Commands AP_Mission stores with a location (content.location), for the frames it accepts.
 LOCATION_COMMANDS = frozenset({

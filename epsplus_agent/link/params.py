@@ -17,7 +17,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from .. import clock
 from ..errors import UserError
 from ..options import PARAM_NAME
-from .connection import MavConnection, next_message
+from .connection import MavConnection
+from .queues import next_message
 
 NAME = PARAM_NAME  # ArduPilot's parameter names: at most 16 characters
 
