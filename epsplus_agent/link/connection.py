@@ -27,7 +27,7 @@ from epsplus_agent.link.dialect import mavlink
 from epsplus_agent.link.queues import next_message
 from epsplus_agent.link.endpoints import ConnSpec, open_master, parse_connection_string
 from epsplus_agent.link.errors import LinkError
-from epsplus_agent.link.signing_keys import SigningTimestampStore, load_signing_key
+from epsplus_agent.link.signing_keys import SignedLink, SigningTimestampStore, load_signing_key
 from epsplus_agent.link.stream import StreamLink
 from epsplus_agent.link.validate import invalid_reason
 
@@ -64,7 +64,7 @@ class LinkStats:
 Validator = Callable[[object], "str | None"]
 
 
-class MavConnection(Commands, StreamLink):
+class MavConnection(Commands, StreamLink, SignedLink):
     """One MAVLink 2 link to one vehicle (system ``target_system``), driven by the event loop."""
 
     def __init__(self, master, spec: ConnSpec, *, source_system: int, source_component: int,
@@ -380,25 +380,6 @@ class MavConnection(Commands, StreamLink):
                 self.tlog.flush()
             if ticks % 10 == 0:
                 self._save_signing_timestamp()
-
-    # ---- signing
-
-    def _setup_signing(self, key: bytes) -> None:
-        initial = self._signing_store.initial() if self._signing_store else None
-        self._master.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._allow_unsigned,
-                                   initial_timestamp=initial)
-        self._save_signing_timestamp()
-
-    def _allow_unsigned(self, mav, msg_id: int) -> bool:
-        """pymavlink asks this for unsigned and for wrongly signed frames; take only the former."""
-        wrongly_signed = mav.signing.badsig_count > self._badsig_seen
-        self._badsig_seen = mav.signing.badsig_count
-        return not wrongly_signed and not self.require_signing
-
-    def _save_signing_timestamp(self) -> None:
-        if self._signing_store is not None and self._master.mav.signing.secret_key is not None:
-            with contextlib.suppress(OSError):
-                self._signing_store.save(self._master.mav.signing.timestamp)
 
 
 def _type_keys(msg_type: str | Iterable[str] | None) -> list[str | None]:

@@ -1,6 +1,7 @@
 """MAVLink 2 signing: the key, and an outgoing timestamp that never goes backwards."""
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import time
@@ -83,3 +84,25 @@ class SigningTimestampStore:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.path)
+
+
+class SignedLink:
+    """Signing on a connection (a mixin of MavConnection): the key set up with a timestamp that
+    never goes backwards, and unsigned frames let in only when signing is not required."""
+
+    def _setup_signing(self, key: bytes) -> None:
+        initial = self._signing_store.initial() if self._signing_store else None
+        self._master.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._allow_unsigned,
+                                   initial_timestamp=initial)
+        self._save_signing_timestamp()
+
+    def _allow_unsigned(self, mav, msg_id: int) -> bool:
+        """pymavlink asks this for unsigned and for wrongly signed frames; take only the former."""
+        wrongly_signed = mav.signing.badsig_count > self._badsig_seen
+        self._badsig_seen = mav.signing.badsig_count
+        return not wrongly_signed and not self.require_signing
+
+    def _save_signing_timestamp(self) -> None:
+        if self._signing_store is not None and self._master.mav.signing.secret_key is not None:
+            with contextlib.suppress(OSError):
+                self._signing_store.save(self._master.mav.signing.timestamp)
