@@ -5,10 +5,12 @@ travelled). The vehicle reports a percentage (and on ArduPilot the energy consum
 module turns readings into model units, learns what a metre and a second really cost, and
 hands the planner a figure it can plan with:
 
-    planner energy = min(model estimate, (last good reading - drain since) / learned cost ratio)
+    battery  = last good reading - drain since              (battery units)
+    planner energy = min(model estimate, reserve + (battery - reserve) / learned cost ratio)
 
 Dividing by the cost ratio matters: if a metre costs 20 % more than the model says, the
-energy left buys 20 % fewer model metres, and the retreat test must know that. A reading
+energy above the reserve buys 20 % fewer model metres, and the retreat test must know that;
+the reserve itself is what must be left on arrival, in battery units. A reading
 that would let the vehicle go *further* than the model allows is never used; a reading that
 freezes or jumps is flagged and the model carries on alone.
 

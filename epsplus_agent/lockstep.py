@@ -155,15 +155,19 @@ class _LockstepSelector(selectors.BaseSelector):
     def _in_flight(self) -> bool:
         """Has a watched TCP socket sent bytes its peer (also watched, also ours) has not received?"""
         pairs = self._pairs if self._pairs is not None else self._match()
-        counts: dict[int, tuple[int, int]] = {}
+        counts: dict[int, tuple[int, int]] = {}  # each socket's TCP_INFO read once a look
+
+        def of(sock: _Socket) -> tuple[int, int]:
+            if sock.fd not in counts:
+                counts[sock.fd] = sock.counts()
+            return counts[sock.fd]
+
         for s, other in pairs:
             try:
-                sent = (counts.get(s.fd) or counts.setdefault(s.fd, s.counts()))[1]
-                received = (counts.get(other.fd) or counts.setdefault(other.fd, other.counts()))[0]
+                if of(s)[1] > of(other)[0]:
+                    return True
             except OSError:
                 continue
-            if sent > received:
-                return True
         return False
 
     def _match(self) -> list[tuple[_Socket, _Socket]]:
