@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from epsplus_agent import lockstep
 from epsplus_agent.errors import UserError
 from epsplus_agent.link import MavConnection, MissionClient, MissionError, MissionItem, MissionTiming, mavlink
 from epsplus_agent.link.ardupilot_items import stored as ardupilot_stored
@@ -274,14 +275,18 @@ LOSSY_RESULTS: dict[float, tuple[int, int]] = {}
 
 
 @pytest.mark.parametrize("loss, links, rounds", [(0.1, 3, 1), (0.3, 10, 1)])
-async def test_transfers_survive_loss_duplicates_reordering_and_jitter(loss, links, rounds):
+def test_transfers_survive_loss_duplicates_reordering_and_jitter(loss, links, rounds):
     """Each link: 30 % (or 10 %) loss each way, 5 % duplicates, 0..200 ms (scaled) jitter that
     reorders. Each round is an upload (itself verified by the client's read-back) and a download,
-    both checked here against the original: 2 transfers per round. Links run concurrently: ten,
-    not more, because the timeouts are scaled down and 25 links on one event loop made its own
-    latency, not the loss, exhaust a transfer's retries now and then (48/50 once on a loaded
-    machine). The 50-transfer figure at 30 % is tests/test_reliability_lossy.py's."""
-    results = await asyncio.gather(*(_transfers(loss, seed, rounds, 100) for seed in range(links)))
+    both checked here against the original: 2 transfers per round. Ten links run concurrently, in
+    lock-step time: on the wall clock, with the timeouts scaled down, the event loop's own latency
+    under load exhausted a transfer's retries now and then (18/20 once in a clean-clone CI run).
+    The 50-transfer figure at 30 % is tests/test_reliability_lossy.py's."""
+
+    async def all_links():
+        return await asyncio.gather(*(_transfers(loss, seed, rounds, 100) for seed in range(links)))
+
+    results = lockstep.run(all_links())
     tried, good = sum(r[0] for r in results), sum(r[1] for r in results)
     LOSSY_RESULTS[loss] = (tried, good)
     print(f"loss {loss:.0%}: {good}/{tried} transfers of 100 items verified")

@@ -12,9 +12,9 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import random
-import time
 from dataclasses import dataclass, field
 
+from epsplus_agent import clock
 from epsplus_agent.link.ardupilot_items import stored as ardupilot_stored
 from epsplus_agent.link.dialect import mavlink
 from epsplus_agent.link.signing_keys import signing_now
@@ -216,12 +216,12 @@ class ScriptedVehicle:
             self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)
             return
         self._rx = {"src": src, "count": msg.count, "items": [], "msg": msg,
-                    "last_rx": time.monotonic(), "last_req": 0.0}
+                    "last_rx": clock.now(), "last_req": 0.0}
         self._request(0)
 
     def _request(self, seq: int) -> None:
         rx = self._rx
-        rx["last_req"] = time.monotonic()
+        rx["last_req"] = clock.now()
         send = (self.mav.mission_request_send if self.config.request_kind == "legacy"
                 else self.mav.mission_request_int_send)
         send(rx["src"][0], rx["src"][1], seq, 0)
@@ -237,7 +237,7 @@ class ScriptedVehicle:
         rx = self._rx
         if rx is None:
             return
-        rx["last_rx"] = time.monotonic()
+        rx["last_rx"] = clock.now()
         if msg.seq != len(rx["items"]):
             self._ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
             return
@@ -258,7 +258,7 @@ class ScriptedVehicle:
             rx = self._rx
             if rx is None:
                 continue
-            now = time.monotonic()
+            now = clock.now()
             if now - rx["last_rx"] > self.config.cancel_after:
                 self._rx = None
                 self._ack(rx["msg"], mavlink.MAV_MISSION_OPERATION_CANCELLED)
