@@ -36,12 +36,7 @@ class Knowledge:
         g = self.grid
         if g.states[cell] != U:
             return False  # already O, or explored (the vehicle has been there: it is free)
-        if g.target[cell]:
-            g.target[cell] = False
-            self.maps.change(cell, 0, -1)
-        if not g.excluded[cell]:
-            self.maps.change(cell, -1, 0)
-        g.excluded[cell] = False
+        self._leave_unknown(cell)
         g.states[cell] = O
         if g.sensed[cell]:
             self.vis.obstacle_on_free()
@@ -52,17 +47,22 @@ class Knowledge:
             self._lost_free = True
         return True
 
-    def _set_explored(self, cell: Cell) -> None:
+    def _leave_unknown(self, cell: Cell) -> None:
+        """A U cell becomes O or E: it is no target and no longer counts in MAPS' unknown cells."""
         g = self.grid
-        self._set_known_free(cell)
-        if g.states[cell] != U:
-            return
         if g.target[cell]:
             g.target[cell] = False
             self.maps.change(cell, 0, -1)
         if not g.excluded[cell]:
             self.maps.change(cell, -1, 0)
         g.excluded[cell] = False
+
+    def _set_explored(self, cell: Cell) -> None:
+        g = self.grid
+        self._set_known_free(cell)
+        if g.states[cell] != U:
+            return
+        self._leave_unknown(cell)
         self.deferred.pop(cell, None)
         self.beyond.pop(cell, None)
         g.states[cell] = E
