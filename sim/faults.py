@@ -54,6 +54,11 @@ class FaultConfig:
         return self.battery_freeze_for_s is None or t < start + self.battery_freeze_for_s
 
 
+# A wake-up asked for at a frame's due time can come a rounding error early (the emulator's
+# clock is an offset of the loop's): such a frame is due, not left for the next physics step.
+_DUE_TOLERANCE_S = 1e-9
+
+
 @dataclass
 class FaultyDirection:
     """One direction of one link: decides what happens to each frame, queues delayed ones."""
@@ -65,6 +70,7 @@ class FaultyDirection:
     _held: object | None = None
     _n: int = 0
     _free_at: float = 0.0  # when the serial line has sent everything queued so far
+    _woken: int = 0  # frames numbered up to this have had a wake-up asked for (see wake_times)
 
     def admit(self, frame: object, now: float) -> list:
         """Frames (bytes out, decoded messages in) to deliver now; delayed ones come from :meth:`due`."""
@@ -89,6 +95,17 @@ class FaultyDirection:
         """When the next delayed frame is due (simulated seconds), if any."""
         return min((t for t, _n, _f in self._queue), default=None)
 
+    def wake_times(self) -> list[float]:
+        """When the frames queued since the last call are due: each needs its own wake-up.
+
+        One wake-up for the earliest frame only left a frame queued behind others (a mission
+        request behind a burst of telemetry on a 115,200 baud line) waiting for the next physics
+        step: 50 ms, one item in five of every upload.
+        """
+        times = sorted({t for t, n, _f in self._queue if n > self._woken})
+        self._woken = self._n
+        return times
+
     def _reorder(self, frames: list) -> list:
         out: list = []
         for f in frames:
@@ -106,6 +123,7 @@ class FaultyDirection:
         if not self._queue:
             return []
         self._queue.sort()
+        now += _DUE_TOLERANCE_S
         ready = [f for t, _n, f in self._queue if t <= now]
         self._queue = [item for item in self._queue if item[0] > now]
         return ready

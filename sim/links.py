@@ -110,8 +110,9 @@ class LinkHub:
                 ls.link.write(frame)
 
     def _wake_for(self, direction: FaultyDirection) -> None:
-        due = direction.next_due()
-        if due is not None and self.later is not None:
+        if self.later is None:
+            return
+        for due in direction.wake_times():
             self.later(max(due - self.clock(), 0.0), self.deliver_delayed)
 
     def send(self, link: Link, msg) -> None:

@@ -55,3 +55,34 @@ async def test_upload_download_set_current_mode_and_arm():
     finally:
         await conn.close()
         await emu.stop()
+
+
+def test_an_upload_over_a_serial_link_takes_a_round_trip_an_item_not_a_physics_step():
+    """At 115,200 baud with 2 ms each way an item exchange (a 16-byte request, a 49-byte item) is
+    about 10 ms of link time, 13 with telemetry at 10 Hz sharing the line. A request often waits behind a frame
+    already queued; it must still go out when it is due, not at the next 50 ms physics step (one
+    item in five did: this upload took 6.8 s instead of 1.6)."""
+    from epsplus_agent import lockstep
+    from epsplus_agent.clock import now
+
+    async def main() -> float:
+        faults = sim.FaultConfig(baud=115_200, latency_ms=2.0)
+        cfg = sim.EmulatorConfig(world=map_from_text(MAP, dock=(1, 0)), speedup=1.0,
+                                 boot=sim.BootConfig.instant(), faults=faults)
+        emu = sim.Emulator(cfg)
+        [endpoint] = await emu.start(["tcp:127.0.0.1:0"])
+        conn = await MavConnection.open(endpoint)
+        try:
+            await conn.wait_heartbeat(5)
+            for name in ("ATTITUDE", "LOCAL_POSITION_NED", "OBSTACLE_DISTANCE"):
+                await conn.set_message_interval(name, 10)  # the line is never quiet
+            items = waypoints(cfg.home_lat, cfg.home_lon, 60)
+            start = now()
+            await MissionClient(conn).upload(items)  # and its read-back: 120 exchanges
+            return now() - start
+        finally:
+            await conn.close()
+            await emu.stop()
+
+    took = lockstep.run(main())
+    assert took < 120 * 0.015, f"60 items up and back took {took:.3f} simulated s"
