@@ -89,8 +89,9 @@ class Execution:
         a vehicle waits on at a hold point, with the hold point twice (whether it still waits when
         the upload lands or has just gone on, it starts from where it is). Otherwise the mission
         starts with the leg's waypoint ``join``, the one the vehicle flies to, at the item number
-        it has now. Each waypoint knows the planned step it stands for (``first_step`` is the
-        number of ``leg[0]``); a point of a detour round an obstacle stands for none.
+        it has now (or with the detour point it flies to, ``join.lead_in``, then that waypoint).
+        Each waypoint knows the planned step it stands for (``first_step`` is the number of
+        ``leg[0]``); a point of a detour round an obstacle stands for none.
         """
         blocked = planner.grid.blocked
         rejoining = False
@@ -111,6 +112,8 @@ class Execution:
         else:
             points = [Waypoint(s.cell, s.segment, step=first_step + join.index + i)
                       for i, s in enumerate(leg[join.index:])]
+            if join.lead_in is not None:  # the detour point it flies to, then the leg's next step
+                points.insert(0, Waypoint(join.lead_in, leg[join.index].segment))
             route = points[:1] + self.with_clearance(blocked, points)[1:]
             first_seq = join.seq
         last = leg[-1].cell

@@ -203,7 +203,8 @@ class Legs:
     def adopt(self) -> None:
         """Make the next planned step the committed state, with everything seen since."""
         step = self.steps.pop(0)
-        self.planner = self.states.pop(0)
+        passed, self.planner = self.planner, self.states.pop(0)
+        self.planner.learn_from(passed)  # what was seen since the copy was made is not forgotten
         self.account(step)
         self.senses.segment = step.segment
         seen = self.senses.pending

@@ -30,10 +30,15 @@ from .telemetry import Pose
 
 @dataclass(frozen=True)
 class Join:
-    """Where a new plan takes over in flight: its leg index, and the item number it gets."""
+    """Where a new plan takes over in flight: its leg index, and the item number it gets.
+
+    ``lead_in``: the vehicle flies to a detour point (round a corner, no step of its own); the
+    new mission keeps it at ``seq`` and the leg's step ``index`` comes next.
+    """
 
     index: int
     seq: int
+    lead_in: Cell | None = None
 
 
 @dataclass(frozen=True)
@@ -80,8 +85,20 @@ class InFlight:
         """Is the way on from where the vehicle really is still clear? Half the clearance will do:
         the way was planned with all of it from the cell centres, and a vehicle a few centimetres
         off its line through a door is not in danger (with the whole margin asked again from its
-        pose, 47 of the rooms map's 52 holds were GUIDED stops for nothing)."""
-        return self.clear(self.frame.local_to_grid(self.pose.north, self.pose.east), cell, share=0.5)
+        pose, 47 of the rooms map's 52 holds were GUIDED stops for nothing).
+
+        A vehicle still flying to the committed cell's waypoint (its current item) goes there
+        first: its way is here -> that cell -> ``cell``. The straight line from here, half a cell
+        off the plan as it comes round a corner, grazed the wall beside the corner and stopped it
+        for nothing (4 to 6 holds on each small map).
+        """
+        here = self.frame.local_to_grid(self.pose.north, self.pose.east)
+        wps = self.mission.waypoints if self.mission is not None else {}
+        current = wps.get(self.seq) if self.seq is not None else None
+        if current is not None and current.cell == self.committed != cell:
+            return self.clear(here, self.committed, share=0.5) and \
+                self.clear(cell_centre(self.committed), cell, share=0.5)
+        return self.clear(here, cell, share=0.5)
 
     def upload_reach(self, upload_s: float, segment: str) -> float:
         """Metres the vehicle may fly while an upload of ``upload_s`` vehicle seconds goes on."""
@@ -137,13 +154,31 @@ class InFlight:
         target = wps[loadable[0]]
         if target.tail or not self.clear_from_here(target.cell):
             return None
-        indices = [self.leg_index(wps[q]) for q in loadable]
-        if any(j is None for j in indices) or any(wps[q].tail for q in loadable):
+        lead_in, steps = self._through_detour(loadable)
+        indices = [self.leg_index(wps[q]) for q in steps]
+        if not steps or any(j is None for j in indices) or any(wps[q].tail for q in steps):
             return None  # a detour point or the way home among them: it stands for no step of the plan
         until = indices[-1]
         if until >= len(new) or any(a.cell != b.cell for a, b in zip(old[:until + 1], new)):
             return None
-        return Join(indices[0], loadable[0])
+        return Join(indices[0], loadable[0], lead_in)
+
+    def _through_detour(self, loadable: list[int]) -> tuple[Cell | None, list[int]]:
+        """(the detour point the vehicle flies to, or None; the item numbers that must be steps
+        of the plan). A detour point (round a corner: no step of its own) can be kept when the
+        waypoint after it is a planned step, which then counts as loaded too (the new mission
+        must fly it next), and the straight way there keeps the whole clearance (routed again,
+        it is the same single segment, so every item number after it stays what it was).
+        Holding at every detour point instead was half of all holds on the rooms map."""
+        wps = self.mission.waypoints
+        first = wps[loadable[0]]
+        if first.step is not None:
+            return None, loadable
+        after = [q for q in sorted(wps) if q > loadable[0]][:1]
+        if not after or self.leg_index(wps[after[0]]) is None or \
+                not self.clear(cell_centre(first.cell), wps[after[0]].cell):
+            return None, loadable
+        return first.cell, loadable[1:] if len(loadable) > 1 else after
 
     # -- holds ------------------------------------------------------------------------------
     def hold_mission(self, spec: MissionSpec) -> tuple[Mission | None, str]:

@@ -155,3 +155,63 @@ def test_without_a_charger_the_dock_resets_the_gauge_and_waits_for_three_full_re
     commands, seen, took = lockstep.run(main())
     assert commands == [(mavlink.MAV_CMD_BATTERY_RESET, (1, 100))]
     assert seen == ["docked", "charge"] and 2.9 <= took <= 3.6  # three readings of 100 % after the reset
+
+
+def test_a_vehicle_still_flying_to_the_corner_is_judged_on_its_way_round_it():
+    """Committed at the corner (5, 0) half a cell before its centre, the vehicle still flies to
+    that waypoint (item 2), then along row 5. The straight line from where it is to item 3
+    passes 0.13 m from the wall at (6, 1): that is not its way, and no reason to stop it."""
+    m = lane_mission()
+    blocked = np.zeros((10, 10), dtype=bool)
+    blocked[6, 1] = True
+    north, east = 3.55, 0.0
+    assert FRAME.local_to_grid(north, east) == (0.5, 5.95)
+    leg = [Step(c, "coverage", 50.0, True) for c in LANE[4:7]]
+
+    def flight(seq):
+        return InFlight(m, seq, Pose(10.0, north, east, 2.0, 0.4), (5, 0), leg, FRAME, blocked, OPTS,
+                        VehicleOptions(), 1.0, 1.0, 1 + LANE.index((5, 1)))
+
+    assert flight(2).clear_from_here((5, 3))      # via (5, 0): 0.5 m from the wall all the way
+    assert not flight(3).clear_from_here((5, 3))  # already past item 2: straight from here it grazes it
+    blocked[5, 2] = True                          # a new obstacle on the way along row 5
+    assert not flight(2).clear_from_here((5, 3))
+
+
+def test_cells_seen_after_a_leg_was_planned_are_not_forgotten_when_its_steps_are_committed():
+    planner = EpsilonStarPlus(PlannerConfig(shape=(10, 10), dock=(9, 0), energy=EnergyModel(200.0, 1.0, 0.5)))
+    planner.observe({(r, c) for r in range(6, 10) for c in range(10)}, set())
+    stats, events = RunStats(), EventLog(None)
+    senses = Perception(FRAME, (10, 10), OPTS, stats, lambda free, obstacles: legs.planner.observe(free, obstacles))
+    legs = Legs(planner, FRAME, OPTS, senses, stats, events)
+    senses.track_cells.add(0.0, 0.0)
+    senses.track.append((0.0, 0.0, 0.0))
+    legs.replace(*legs.plan())
+    first = legs.steps[0].cell
+    # seen by the committed state after the leg was planned (and already handed to the planner
+    # copies of the next leg: nothing is pending)
+    senses.observe({(5, c) for c in range(10)}, {(4, 4)})
+    n, e = FRAME.cell_to_local(first)
+    stats.coverage_m += 1.0
+    senses.track_cells.add(n, e)
+    senses.track.append((n, e, stats.odometer_m))
+    assert legs.commit_reached() and legs.planner.position == first
+    assert all(legs.planner.known_free((5, c)) for c in range(10))
+    assert legs.planner.states[4, 4] == 2  # O: the obstacle too
+
+
+def test_a_join_keeps_the_detour_point_the_vehicle_flies_to_if_the_plan_goes_on_the_same_way():
+    """Items: 2 = (5, 0), 3 = a detour point (4, 2) standing for no step, 4 = (5, 3). Flying to
+    item 3, the vehicle goes there whatever it is sent; a plan that still goes on to (5, 3) is
+    joined at item 3 with the detour point kept, one that turns away first is not."""
+    leg_wps = [Waypoint((5, 0), "coverage", step=4), Waypoint((4, 2), "coverage"),
+               Waypoint((5, 3), "coverage", step=7), Waypoint((9, 3), "coverage", step=11)]
+    m = build_mission(SPEC, leg_wps, [Waypoint((9, 0), "retreat", True)], first_seq=2)
+    assert [m.waypoints[q].cell for q in sorted(m.waypoints)][:3] == [(5, 0), (4, 2), (5, 3)]
+    old = [Step(c, "coverage", 50.0, True) for c in LANE[4:]]       # (5, 1) ... (9, 3): steps 5 ...
+    north, east = FRAME.cell_to_local((5, 1))
+    flight = InFlight(m, 3, Pose(10.0, north, east, 2.0, 0.5), (5, 0), old, FRAME, np.zeros((10, 10), dtype=bool),
+                      OPTS, VehicleOptions(), 1.0, 1.0, 5)
+    join = flight.join(old, old + [Step((8, 4), "coverage", 40.0, True)])
+    assert join is not None and (join.seq, join.lead_in, old[join.index].cell) == (3, (4, 2), (5, 3))
+    assert flight.join(old, old[:1] + [Step((6, 1), "coverage", 40.0, True)]) is None

@@ -156,6 +156,21 @@ class Knowledge:
         self._fields()
         return new
 
+    def learn_from(self, other: "Knowledge") -> bool:
+        """Take up what ``other`` (a state of the same map) knows and this one does not.
+
+        A planner copy made when a leg was planned knows the map as it was then; by the time
+        the vehicle passes its step, the committed state may know more. Without this, adopting
+        the copy forgot every cell seen in between (a waypoint the mission flies to was then
+        "not known free" and the vehicle was stopped for nothing). True if an obstacle was new.
+        """
+        mine, theirs = self.grid, other.grid
+        free = np.argwhere(theirs.sensed & ~mine.sensed)
+        obstacles = np.argwhere((theirs.states == O) & (mine.states == U))
+        if not len(free) and not len(obstacles):
+            return False
+        return self.observe(free, obstacles)
+
     def _inside(self, cells: Iterable[Cell] | np.ndarray) -> np.ndarray:
         if not isinstance(cells, np.ndarray):
             cells = np.array(list(cells), dtype=np.int64)
