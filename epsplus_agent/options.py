@@ -42,7 +42,7 @@ class AgentOptions:
     sonar_tolerance_m: float = 0.05
     resweep_m: float = 0.3           # use a new sonar sweep once the vehicle has moved this far
     clearance_m: float = 0.3         # keep flown legs this far from obstacles and unknown cells
-    max_padding: int = 80            # highest item number a mission's first waypoint may take
+    max_padding: int = 200           # highest item number a mission's first waypoint may take
     ready_timeout_s: float = 120.0   # wait this long for a position estimate
     charge: str = "wait"             # at the dock: "wait" for the charger, or "battery_reset" (no charger)
     charge_timeout_s: float = 7200.0  # vehicle seconds to wait at the dock for a full battery
