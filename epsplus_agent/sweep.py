@@ -19,45 +19,55 @@ def _pieces(origin, bearings, lengths):
     """Per ray: piece start/end parameters (t in [0, 1]) and the cell of each piece.
 
     Returns ``(t0, t1, rows, cols, valid)`` arrays of shape (rays, pieces); ``valid`` marks
-    pieces of positive length.
+    pieces of positive length. The arrays are a handful of elements a ray, so numpy's cost per
+    call is the cost: both axes are worked as one (2, rays) array, in the fewest steps that give
+    the same floats (no ``isclose``, no ``errstate``: each was several microseconds a sweep, and
+    a run casts hundreds of thousands).
     """
-    ox, oy = origin
     rad = np.radians(np.asarray(bearings, dtype=float))
-    ux, uy = np.sin(rad), -np.cos(rad)
+    u = np.stack([np.sin(rad), -np.cos(rad)])  # (x, y) per ray
     # exact axis directions: sin(180°) is 1e-16, which would invent crossings far away
-    ux[np.isclose(ux, 0.0, atol=1e-12)] = 0.0
-    uy[np.isclose(uy, 0.0, atol=1e-12)] = 0.0
+    u[np.abs(u) <= 1e-12] = 0.0
     length = np.broadcast_to(np.asarray(lengths, dtype=float), rad.shape)
     n = int(np.ceil(length.max(initial=0.0))) + 2
-    j = np.arange(n)
-    tx = _axis_crossings(ox, ux * length, j)
-    ty = _axis_crossings(oy, uy * length, j)
-    t = np.concatenate([np.zeros((rad.size, 1)), tx, ty, np.ones((rad.size, 1))], axis=1)
+    d = u * length  # (2, rays)
+    p = np.asarray(origin, dtype=float)[:, None]  # (2, 1)
+    t = np.empty((rad.size, 2 * n + 2))
+    t[:, 0], t[:, -1] = 0.0, 1.0
+    t[:, 1:-1] = _axis_crossings(p, d, np.arange(n)).transpose(1, 0, 2).reshape(rad.size, 2 * n)
     t.sort(axis=1)
     t0, t1 = t[:, :-1], t[:, 1:]
-    with np.errstate(invalid="ignore"):
-        valid = np.isfinite(t1) & (t1 - t0 > 1e-12)
-    tm = np.where(valid, 0.5 * (t0 + np.where(np.isfinite(t1), t1, 0.0)), 0.0)
-    cols = np.floor(ox + tm * (ux * length)[:, None]).astype(np.int64)
-    rows = np.floor(oy + tm * (uy * length)[:, None]).astype(np.int64)
+    t1_finite = np.where(np.isfinite(t1), t1, 0.0)
+    valid = t1_finite - t0 > 1e-12  # an infinite end gives 0 - t0 <= 0: invalid, as it must be
+    tm = np.where(valid, 0.5 * (t0 + t1_finite), 0.0)
+    cols, rows = np.floor(p[:, :, None] + tm[None] * d[:, :, None]).astype(np.int64)
     return t0, t1, rows, cols, valid
 
 
-def _axis_crossings(p: float, d: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """t in (0, 1) where p + t*d crosses integer lines (inf where it does not), shape (rays, n)."""
-    first = np.where(d > 0, np.floor(p) + 1, np.ceil(p) - 1)
-    k = first[:, None] + np.where(d > 0, 1, -1)[:, None] * j[None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (k - p) / d[:, None]
-    t[(d == 0)[:, None] | ~(t > 0) | ~(t < 1)] = np.inf
+def _axis_crossings(p: np.ndarray, d: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """t in (0, 1) where p + t*d crosses integer lines (inf where it does not), shape (2, rays, n)
+    for p (2, 1) and d (2, rays): x and y at once.
+
+    A ray parallel to an axis divides by 1 instead of 0 (no warning to silence) and is then
+    all inf there, as every t outside (0, 1) is.
+    """
+    ahead = d > 0
+    first = np.where(ahead, np.floor(p) + 1, np.ceil(p) - 1)
+    k = first[:, :, None] + np.where(ahead, 1, -1)[:, :, None] * j
+    flat = d == 0
+    t = (k - p[:, :, None]) / np.where(flat, 1.0, d)[:, :, None]
+    t[flat[:, :, None] | ~(t > 0) | ~(t < 1)] = np.inf
     return t
 
 
 def _blocked_at(blocked: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``blocked[rows, cols]``, True outside the array. (A negative index seen as unsigned is
+    huge, so one comparison an axis tells inside from out: a mask and a masked gather were
+    most of a sweep's cost.)"""
     h, w = blocked.shape
-    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-    out = np.ones(rows.shape, dtype=bool)
-    out[inside] = blocked[rows[inside], cols[inside]]
+    inside = (rows.view(np.uint64) < h) & (cols.view(np.uint64) < w)
+    out = np.ravel(blocked).take(np.where(inside, rows * w + cols, 0)).astype(bool, copy=False)
+    out |= ~inside
     return out
 
 
