@@ -31,7 +31,7 @@ import selectors
 import socket
 import struct
 import time
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 # struct tcp_info offsets (linux/tcp.h): tcpi_bytes_received (u64, Linux 4.1), tcpi_bytes_sent and
 # tcpi_bytes_retrans (u64, 4.19): a segment the kernel dropped under load is sent twice
@@ -106,7 +106,7 @@ class _LockstepSelector(selectors.BaseSelector):
         self._real = selectors.DefaultSelector()
         self._loop = loop
         self._sockets: dict[int, _Socket] = {}
-        self._pairs: list[tuple[_Socket, _Socket]] | None = None  # see _match
+        self._pairs: _Pairs | None = None  # see _match
 
     # -- the BaseSelector interface, delegated ------------------------------------------------
     def register(self, fileobj, events, data=None):
@@ -137,7 +137,7 @@ class _LockstepSelector(selectors.BaseSelector):
     # -- time ----------------------------------------------------------------------------------
     def select(self, timeout: float | None = None):
         self._settle()
-        events = sorted(self._real.select(0), key=lambda kv: kv[0].fd)
+        events = sorted(self._real.select(0), key=_fd_of)
         if events or timeout == 0:
             return events
         self._loop._jump(timeout)
@@ -153,33 +153,49 @@ class _LockstepSelector(selectors.BaseSelector):
             time.sleep(_SETTLE_POLL_S)
 
     def _in_flight(self) -> bool:
-        """Has a watched TCP socket sent bytes its peer (also watched, also ours) has not received?"""
-        pairs = self._pairs if self._pairs is not None else self._match()
-        counts: dict[int, tuple[int, int]] = {}  # each socket's TCP_INFO read once a look
+        """Has a watched TCP socket sent bytes its peer (also watched, also ours) has not received?
 
-        def of(sock: _Socket) -> tuple[int, int]:
-            if sock.fd not in counts:
-                counts[sock.fd] = sock.counts()
-            return counts[sock.fd]
-
-        for s, other in pairs:
+        Asked on every turn of the loop: each paired socket's TCP_INFO is read once a look, and
+        a socket that cannot be read (closing) leaves its pairs out.
+        """
+        sockets, checks = self._pairs if self._pairs is not None else self._match()
+        counts = []
+        for sock in sockets:
             try:
-                if of(s)[1] > of(other)[0]:
-                    return True
+                counts.append(sock.counts())
             except OSError:
-                continue
+                counts.append(None)
+        for sender, receiver in checks:
+            sent, got = counts[sender], counts[receiver]
+            if sent is not None and got is not None and sent[1] > got[0]:
+                return True
         return False
 
-    def _match(self) -> list[tuple[_Socket, _Socket]]:
-        """The watched sockets whose peer is watched too, as (socket, its peer). Kept until a
-        descriptor comes or goes, once no watched socket may still connect: matching them on
-        every turn of the loop was a tenth of a whole simulation's time."""
+    def _match(self) -> "_Pairs":
+        """The watched sockets whose peer is watched too, and which of them (sender, receiver)
+        to compare. Kept until a descriptor comes or goes, once no watched socket may still
+        connect: matching them on every turn of the loop was a tenth of a whole simulation's time."""
         ends = {s: s.ends() for s in self._sockets.values()}
         by_local = {e[0]: s for s, e in ends.items() if e is not None}
         pairs = [(s, by_local[e[1]]) for s, e in ends.items() if e is not None and e[1] in by_local]
+        sockets = list(dict.fromkeys(s for pair in pairs for s in pair))
+        index = {s: i for i, s in enumerate(sockets)}
+        matched = _Pairs(tuple(sockets), tuple((index[s], index[other]) for s, other in pairs))
         if all(e is not None or s.settled() for s, e in ends.items()):
-            self._pairs = pairs
-        return pairs
+            self._pairs = matched
+        return matched
+
+
+class _Pairs(NamedTuple):
+    """What :meth:`_LockstepSelector._in_flight` compares: the paired sockets, and index pairs
+    (sender, receiver) into them."""
+
+    sockets: tuple[_Socket, ...]
+    checks: tuple[tuple[int, int], ...]
+
+
+def _fd_of(event: tuple) -> int:
+    return event[0].fd
 
 
 class VirtualTimeLoop(asyncio.SelectorEventLoop):
