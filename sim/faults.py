@@ -7,6 +7,7 @@ a TCP stream has been cut into frames, so they behave alike on every transport.
 """
 from __future__ import annotations
 
+import heapq
 import random
 from dataclasses import dataclass, field
 
@@ -66,7 +67,7 @@ class FaultyDirection:
     cfg: FaultConfig
     loss: float
     rng: random.Random
-    _queue: list[tuple[float, int, object]] = field(default_factory=list)
+    _queue: list[tuple[float, int, object]] = field(default_factory=list)  # a heap: (due, n, frame)
     _held: object | None = None
     _n: int = 0
     _free_at: float = 0.0  # when the serial line has sent everything queued so far
@@ -88,12 +89,12 @@ class FaultyDirection:
                 sent = self._free_at = max(now, self._free_at) + 10.0 * _size(f) / cfg.baud
             delay = (cfg.latency_ms + self.rng.uniform(0.0, cfg.jitter_ms)) / 1000.0
             self._n += 1
-            self._queue.append((sent + delay, self._n, f))
+            heapq.heappush(self._queue, (sent + delay, self._n, f))
         return []
 
     def next_due(self) -> float | None:
         """When the next delayed frame is due (simulated seconds), if any."""
-        return min((t for t, _n, _f in self._queue), default=None)
+        return self._queue[0][0] if self._queue else None
 
     def wake_times(self) -> list[float]:
         """When the frames queued since the last call are due: each needs its own wake-up.
@@ -119,13 +120,13 @@ class FaultyDirection:
         return out
 
     def due(self, now: float) -> list:
-        """Delayed frames whose time has come, in delivery-time order."""
-        if not self._queue:
-            return []
-        self._queue.sort()
-        now += _DUE_TOLERANCE_S
-        ready = [f for t, _n, f in self._queue if t <= now]
-        self._queue = [item for item in self._queue if item[0] > now]
+        """Delayed frames whose time has come, in delivery-time order (then in admission order:
+        ``n`` is unique, so a frame itself is never compared). The queue is a heap because this
+        is asked at every physics step and by every frame's timer, and mostly nothing is due."""
+        queue, now = self._queue, now + _DUE_TOLERANCE_S
+        ready = []
+        while queue and queue[0][0] <= now:
+            ready.append(heapq.heappop(queue)[2])
         return ready
 
 
