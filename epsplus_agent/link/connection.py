@@ -272,6 +272,7 @@ class MavConnection(Commands, StreamLink, SignedLink):
     def _on_readable(self) -> None:
         if self._closed:
             return
+        self._fresh_read()
         for _ in range(512):  # bounded so a flood cannot starve the loop
             try:
                 msg = self._master.recv_msg()

@@ -18,11 +18,28 @@ class StreamLink:
         pymavlink asks the socket for exactly the bytes of the next frame: two system calls per
         message. At telemetry rates of a sped-up simulation that is most of the reader's time.
         The parser keeps whatever extra bytes arrive and hands out one message per call.
+
+        pymavlink still asks the socket before every message it hands out; once the socket has
+        said it has nothing more (EAGAIN), it is not asked again until the reader is woken anew
+        (:meth:`_fresh_read`): in one wake-up nothing else runs that could send to it, and the
+        refused call, an exception inside pymavlink, was most of what a message cost to read.
         """
+        self._drained = False
         if not self.spec.device.startswith(("tcp:", "tcpin:")):
             return
         recv = self._master.recv
-        self._master.recv = lambda n=None: recv(65536)
+
+        def chunk(n=None):
+            if self._drained:
+                return b""
+            data = recv(65536)
+            self._drained = not data
+            return data
+        self._master.recv = chunk
+
+    def _fresh_read(self) -> None:
+        """The reader is woken: the socket may have bytes again."""
+        self._drained = False
 
     def _patch_stream_eof(self) -> None:
         """pymavlink only prints on a TCP EOF; make it an exception the reader can act on."""
