@@ -86,27 +86,33 @@ class Telemetry:
             self._ranges.update(zip(missing, got))
         return [self._ranges[b] for b in bearings]
 
-    def _reading_cm(self, true_m: float) -> int | None:
-        """A reported horizontal range: drop-out (None), spike, noise, or max+1 for nothing seen.
+    def _readings_cm(self, true_ms: list[float]) -> list[int | None]:
+        """Reported horizontal ranges: drop-out (None), spike, noise, or max+1 for nothing seen.
 
         A drop-out is "unknown" (None: UINT16_MAX in OBSTACLE_DISTANCE, no DISTANCE_SENSOR),
         never "nothing within range". A spike is either a phantom echo (anywhere short of the
         truth: a fish, a bubble, a multipath return) or a missed obstacle (max+1 where there is
         one), half and half. A noisy echo stays an echo: it never reads max range or beyond.
+        A whole sweep at once (72 readings, several times a second): the settings are read once.
         """
         f, max_m = self.emu.cfg.faults, self.emu.cfg.sonar_range_m
         max_cm = int(round(max_m * 100))
-        if f.sensor_dropout and self.rng.random() < f.sensor_dropout:
-            return None
-        if f.range_spike and self.rng.random() < f.range_spike:
-            if self.rng.random() < 0.5:
-                return max_cm + 1
-            return int(round(self.rng.uniform(MIN_RANGE_CM / 100, min(true_m, max_m)) * 100))
-        if true_m >= max_m - 1e-9:
-            return max_cm + 1
-        if f.range_noise_m:
-            true_m = min(max(true_m + self.rng.gauss(0.0, f.range_noise_m), 0.0), max_m - 0.01)
-        return int(round(true_m * 100))
+        dropout, spike, noise = f.sensor_dropout, f.range_spike, f.range_noise_m
+        rng = self.rng
+        out: list[int | None] = []
+        for true_m in true_ms:
+            if dropout and rng.random() < dropout:
+                out.append(None)
+            elif spike and rng.random() < spike:
+                out.append(max_cm + 1 if rng.random() < 0.5 else
+                           int(round(rng.uniform(MIN_RANGE_CM / 100, min(true_m, max_m)) * 100)))
+            elif true_m >= max_m - 1e-9:
+                out.append(max_cm + 1)
+            else:
+                if noise:
+                    true_m = min(max(true_m + rng.gauss(0.0, noise), 0.0), max_m - 0.01)
+                out.append(int(round(true_m * 100)))
+        return out
 
     def _battery_reading(self) -> tuple[float, float, float]:
         """(volts, amps, percent) as the gauge reports them."""
@@ -197,8 +203,7 @@ class Telemetry:
         out = [mav.MAVLink_distance_sensor_message(
             self.ms, 20, DOWN_MAX_CM, min(int(e.bottom_distance * 100), DOWN_MAX_CM + 1),
             mav.MAV_DISTANCE_SENSOR_ULTRASOUND, 0, mav.MAV_SENSOR_ROTATION_PITCH_270, 0)]
-        for orient, r in zip(DS_ORIENTATIONS, ranges):
-            cm = self._reading_cm(r)
+        for orient, cm in zip(DS_ORIENTATIONS, self._readings_cm(ranges)):
             if cm is None:
                 continue
             out.append(mav.MAVLink_distance_sensor_message(
@@ -209,8 +214,7 @@ class Telemetry:
     def obstacle_distance(self) -> list:
         e = self.emu
         ranges = self._bearing_ranges([float(OD_INCREMENT * k) for k in range(OD_SECTORS)])
-        readings = [self._reading_cm(r) for r in ranges]
-        distances = [UINT16_MAX if cm is None else cm for cm in readings]
+        distances = [UINT16_MAX if cm is None else cm for cm in self._readings_cm(ranges)]
         return [mav.MAVLink_obstacle_distance_message(
             int(e.sim_time * 1e6), mav.MAV_DISTANCE_SENSOR_ULTRASOUND, distances, OD_INCREMENT,
             MIN_RANGE_CM, int(round(e.cfg.sonar_range_m * 100)), 0.0, 0.0, mav.MAV_FRAME_BODY_FRD)]
