@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 from collections import deque
@@ -44,8 +45,9 @@ class GridMap:
     def shape(self) -> tuple[int, int]:
         return self.blocked.shape  # type: ignore[return-value]
 
-    @property
+    @cached_property
     def frame(self) -> GridFrame:
+        """Made once (both are frozen): the emulator asks for it at every physics step."""
         return GridFrame(self.dock, self.cell_m)
 
     def free_cells(self) -> int:

@@ -36,6 +36,7 @@ from .vehicle import Goal, VehicleState, clip_motion, guide
 __all__ = ["MODES", "Emulator", "EmulatorConfig", "Truth"]
 CLIMB_RATE = 0.5  # m/s, depth changes
 CONTACT_M = 0.05  # pressed against an obstacle: one collision until the vehicle moves this far away
+_ESTIMATES = {stage: Estimate(stage) for stage in Stage}
 
 
 class Emulator(Running, Actions):
@@ -105,9 +106,10 @@ class Emulator(Running, Actions):
         self._built = {}
         if self.cfg.faults.active:
             self.hub.deliver_delayed()
-        stage = self.cfg.boot.stage(self.sim_time)
-        if stage != self.stage:
-            self._enter_stage(stage)
+        if self.stage < Stage.POSITION:  # boot only moves forward, and POSITION is its end
+            stage = self.cfg.boot.stage(self.sim_time)
+            if stage != self.stage:
+                self._enter_stage(stage)
         self._physics()
         self.mission.tick(self.protocol_time())
         self._send_streams()
@@ -208,7 +210,8 @@ class Emulator(Running, Actions):
     # ================================================================== state
     @property
     def estimate(self) -> Estimate:
-        return Estimate(self.stage)
+        """Read several times a step: one Estimate a stage, made once."""
+        return _ESTIMATES[self.stage]
 
     @property
     def ekf_ready(self) -> bool:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import heapq
 import random
 from dataclasses import dataclass, field
+from functools import cached_property
 
 
 @dataclass(frozen=True)
@@ -39,8 +40,9 @@ class FaultConfig:
             raise ValueError(f"fault battery_freeze_for_s must be positive, got {self.battery_freeze_for_s}")
         object.__setattr__(self, "outages", tuple(tuple(w) for w in self.outages))
 
-    @property
+    @cached_property
     def active(self) -> bool:
+        """Is the link model on at all? Asked for every frame, so worked out once (frozen)."""
         return any((self.loss_in, self.loss_out, self.latency_ms, self.jitter_ms, self.baud,
                     self.duplicate, self.reorder, self.outages))
 
