@@ -154,12 +154,22 @@ def sweep_evidence(origin: tuple[float, float], bearings, distances, max_range: 
     for cell, w in zip(zip(hr[has_hit].tolist(), hc[has_hit].tolist()),
                        np.where(consistent, 1.0, stray_weight)[has_hit].tolist()):
         blames[cell] = blames.get(cell, 0.0) + w
-    # each ray passes a cell once, however many (zero-length-separated) pieces it has there
-    r0, c0 = int(rows.min(initial=0)), int(cols.min(initial=0))
-    span_c = int(cols.max(initial=0)) - c0 + 1
-    key = (rows - r0) * span_c + (cols - c0)
-    cells = int(key.max(initial=0)) + 1
-    per_ray = np.unique((np.arange(len(rows))[:, None] * cells + key)[seen]) % cells
-    got, n = np.unique(per_ray, return_counts=True)
-    passes = {(int(k // span_c) + r0, int(k % span_c) + c0): int(m) for k, m in zip(got.tolist(), n.tolist())}
-    return SweepEvidence(passes, blames)
+    return SweepEvidence(_passes(rows, cols, seen), blames)
+
+
+def _passes(rows: np.ndarray, cols: np.ndarray, seen: np.ndarray) -> dict:
+    """How many rays pass each cell, counting a ray once however many (zero-length-separated)
+    pieces it has there; cells in (row, col) order. A (rays, cells of the sweep's bounding box)
+    mark array, not two sorts (``np.unique``): a sweep spans a few cells, so it is small."""
+    ray = np.broadcast_to(np.arange(len(rows))[:, None], rows.shape)[seen]
+    r, c = rows[seen], cols[seen]
+    if r.size == 0:
+        return {}
+    r0, c0 = int(r.min()), int(c.min())
+    span_c = int(c.max()) - c0 + 1
+    key = (r - r0) * span_c + (c - c0)
+    mark = np.zeros((len(rows), int(key.max()) + 1), dtype=bool)
+    mark[ray, key] = True
+    n = mark.sum(axis=0)
+    got = np.flatnonzero(n)
+    return {(k // span_c + r0, k % span_c + c0): m for k, m in zip(got.tolist(), n[got].tolist())}
