@@ -13,6 +13,10 @@ the machine is doing:
   ends in this process. Before the clock may move, every TCP socket the loop watches must have
   had all it sent received by its peer (TCP_INFO ``bytes_sent`` = the peer's ``bytes_received``)
   and nothing left unread; otherwise the loop waits, in real time, for the kernel to deliver.
+  Only a send puts bytes in flight, so while a virtual-time loop is open ``socket.socket``'s
+  send methods count their calls, and the loop looks (two TCP_INFO reads a pair, on every turn:
+  a tenth of a simulation's time) only when something was sent, or a descriptor came or went,
+  since its last look found nothing in flight.
 * **Order.** Ready sockets are served in file-descriptor order, not in whatever order epoll
   reports them, and nothing runs in a thread: ``run_in_executor`` runs its function at once.
 * **Time is charged by a model, not measured.** Computing takes no simulated time; what the
@@ -26,6 +30,7 @@ same code runs on both.
 from __future__ import annotations
 
 import asyncio
+import functools
 import os
 import selectors
 import socket
@@ -40,6 +45,51 @@ _COUNTS = struct.Struct("Q64xQQ")  # received at 128, sent at 200, retransmitted
 _SETTLE_POLL_S = 0.0002   # real seconds between looks while bytes are in flight
 _SETTLE_LIMIT_S = 5.0     # a byte not delivered in this long is a bug, not load
 EPOCH = 1_767_225_600.0   # 2026-01-01T00:00:00Z: "wall" time of simulated second 0 (tlog, events)
+
+
+_sends = 0  # send calls on any socket.socket while a virtual-time loop is open (see _SendCount)
+
+
+class _SendCount:
+    """Counts ``socket.socket`` send calls while at least one :class:`VirtualTimeLoop` is open.
+
+    Bytes get in flight on loopback only through a send by this process (both ends of a watched
+    pair are ours), so an unchanged count since a look that found nothing in flight means there
+    is still nothing: the look need not be taken again. A send on any socket counts (a look too
+    many is only time). The wrappers are put on the class while loops are open, then taken off.
+    """
+
+    NAMES = ("send", "sendall", "sendto", "sendmsg", "sendfile")
+    _open = 0
+    _own: dict[str, Any] = {}  # methods socket.socket defines itself (sendfile), to put back
+
+    @classmethod
+    def start(cls) -> None:
+        if cls._open == 0:
+            for name in cls.NAMES:
+                if name in vars(socket.socket):
+                    cls._own[name] = vars(socket.socket)[name]
+                setattr(socket.socket, name, _counted(getattr(socket.socket, name)))
+        cls._open += 1
+
+    @classmethod
+    def stop(cls) -> None:
+        cls._open -= 1
+        if cls._open == 0:
+            for name in cls.NAMES:
+                if name in cls._own:
+                    setattr(socket.socket, name, cls._own.pop(name))
+                else:
+                    delattr(socket.socket, name)
+
+
+def _counted(send: Callable[..., Any]) -> Callable[..., Any]:
+    @functools.wraps(send)
+    def counted(self, *args, **kwargs):
+        global _sends
+        _sends += 1
+        return send(self, *args, **kwargs)
+    return counted
 
 
 class Stalled(RuntimeError):
@@ -107,6 +157,7 @@ class _LockstepSelector(selectors.BaseSelector):
         self._loop = loop
         self._sockets: dict[int, _Socket] = {}
         self._pairs: _Pairs | None = None  # see _match
+        self._settled_at: int | None = None  # _sends when a look last found nothing in flight
 
     # -- the BaseSelector interface, delegated ------------------------------------------------
     def register(self, fileobj, events, data=None):
@@ -144,13 +195,21 @@ class _LockstepSelector(selectors.BaseSelector):
         return []
 
     def _settle(self) -> None:
-        """Wait (in real time) until every byte sent on a watched socket pair has arrived."""
+        """Wait (in real time) until every byte sent on a watched socket pair has arrived.
+
+        Nothing to look at if nothing was sent since the last look found all delivered and the
+        pairs are the same (``_pairs`` is dropped when a descriptor comes or goes, and kept
+        unset while a watched socket may still connect)."""
+        if self._settled_at == _sends and self._pairs is not None:
+            return
+        sends = _sends
         deadline = None
         while self._in_flight():
             deadline = deadline or time.monotonic() + _SETTLE_LIMIT_S
             if time.monotonic() > deadline:
                 raise RuntimeError("bytes stayed in flight on loopback for 5 s")
             time.sleep(_SETTLE_POLL_S)
+        self._settled_at = sends
 
     def _in_flight(self) -> bool:
         """Has a watched TCP socket sent bytes its peer (also watched, also ours) has not received?
@@ -204,6 +263,14 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def __init__(self) -> None:
         self._now = 0.0
         super().__init__(_LockstepSelector(self))
+        _SendCount.start()
+        self._counting = True
+
+    def close(self) -> None:
+        super().close()
+        if self._counting:
+            self._counting = False
+            _SendCount.stop()
 
     def time(self) -> float:
         return self._now
