@@ -214,8 +214,8 @@ class _LockstepSelector(selectors.BaseSelector):
     def _in_flight(self) -> bool:
         """Has a watched TCP socket sent bytes its peer (also watched, also ours) has not received?
 
-        Asked on every turn of the loop: each paired socket's TCP_INFO is read once a look, and
-        a socket that cannot be read (closing) leaves its pairs out.
+        Asked on a turn after a send (see :meth:`_settle`): each paired socket's TCP_INFO is
+        read once a look, and a socket that cannot be read (closing) leaves its pairs out.
         """
         sockets, checks = self._pairs if self._pairs is not None else self._match()
         counts = []
