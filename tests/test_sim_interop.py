@@ -6,6 +6,7 @@ of a mission's life: connect, read telemetry, upload, download, fly and follow p
 from __future__ import annotations
 
 import asyncio
+import os
 import shutil
 import subprocess
 import time
@@ -155,6 +156,15 @@ async def test_mavwp_round_trips_a_mission_file(tmp_path):
         await emu.stop()
 
 
+async def _read_until(stream: asyncio.StreamReader, marker: bytes, out: bytearray) -> None:
+    """Read lines into ``out`` until one contains ``marker``."""
+    while marker not in out:
+        line = await stream.readline()
+        if not line:
+            raise AssertionError(f"MAVProxy ended before saying {marker!r}: {bytes(out[-400:])!r}")
+        out.extend(line)
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy not installed")
 async def test_mavproxy_connects_and_lists_the_mission(tmp_path):
@@ -167,24 +177,30 @@ async def test_mavproxy_connects_and_lists_the_mission(tmp_path):
             items.append(MissionItem(seq, 6, 16, e7(lat), e7(lon), -2.0))
         emu.store.replace_all(items)
         way = tmp_path / "way.txt"
-        # MAVProxy runs --cmd right after the first heartbeat; now and then its first request is
-        # lost in its own start-up, so give it up to three tries. Its start-up (Python importing
-        # its modules) takes seconds on a busy machine: each try waits up to 30 s for the list.
-        for _attempt in range(3):
-            proc = await asyncio.create_subprocess_exec(
-                "mavproxy.py", "--master", emu.endpoints[0], "--non-interactive", "--cmd", "wp list",
-                "--state-basedir", str(tmp_path), "--logfile", str(tmp_path / "mav.tlog"), cwd=tmp_path,
-                stdin=subprocess.DEVNULL, stdout=open(tmp_path / "mavproxy.out", "wb"), stderr=subprocess.STDOUT)
-            try:
-                deadline = time.monotonic() + 30
-                while time.monotonic() < deadline and not (way.exists() and len(way.read_text().splitlines()) == 4):
-                    await asyncio.sleep(0.25)
-            finally:
-                proc.terminate()
-                await proc.wait()
-            if way.exists():
-                break
-        assert "Requesting 3 waypoints" in (tmp_path / "mavproxy.out").read_text()
+        # As a person would: start MAVProxy, wait until it has found the vehicle, then type
+        # "wp list". Given with --cmd, the command ran before MAVProxy had taken in the vehicle's
+        # heartbeat, so its request went to system 0 and the emulator's instant answer was
+        # dropped; on an idle machine that lost all three tries about one run in three.
+        proc = await asyncio.create_subprocess_exec(
+            "mavproxy.py", "--master", emu.endpoints[0], "--state-basedir", str(tmp_path),
+            "--logfile", str(tmp_path / "mav.tlog"), cwd=tmp_path, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        out = bytearray()
+        try:
+            # its start-up (Python importing its modules) takes seconds on a busy machine
+            await asyncio.wait_for(_read_until(proc.stdout, b"online system 1", out), 90)
+            proc.stdin.write(b"wp list\n")
+            await proc.stdin.drain()
+            await asyncio.wait_for(_read_until(proc.stdout, b"Saved waypoints to", out), 60)
+        finally:
+            proc.terminate()
+            try:  # read on to its end (its goodbyes fill the pipe and block it); at a console it may not stop
+                out.extend(await asyncio.wait_for(proc.stdout.read(), 5))
+            except asyncio.TimeoutError:
+                proc.kill()
+            await proc.wait()
+            (tmp_path / "mavproxy.out").write_bytes(bytes(out))
+        assert b"Requesting 3 waypoints" in out
         lines = way.read_text().splitlines()
         assert lines[0] == "QGC WPL 110" and len(lines) == 4
         last = lines[3].split("\t")
