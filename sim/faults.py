@@ -73,7 +73,7 @@ class FaultyDirection:
     _held: object | None = None
     _n: int = 0
     _free_at: float = 0.0  # when the serial line has sent everything queued so far
-    _woken: int = 0  # frames numbered up to this have had a wake-up asked for (see wake_times)
+    _unwoken: list[float] = field(default_factory=list)  # due times of frames queued since wake_times()
 
     def admit(self, frame: object, now: float) -> list:
         """Frames (bytes out, decoded messages in) to deliver now; delayed ones come from :meth:`due`."""
@@ -92,11 +92,8 @@ class FaultyDirection:
             delay = (cfg.latency_ms + self.rng.uniform(0.0, cfg.jitter_ms)) / 1000.0
             self._n += 1
             heapq.heappush(self._queue, (sent + delay, self._n, f))
+            self._unwoken.append(sent + delay)
         return []
-
-    def next_due(self) -> float | None:
-        """When the next delayed frame is due (simulated seconds), if any."""
-        return self._queue[0][0] if self._queue else None
 
     def wake_times(self) -> list[float]:
         """When the frames queued since the last call are due: each needs its own wake-up.
@@ -105,8 +102,7 @@ class FaultyDirection:
         request behind a burst of telemetry on a 115,200 baud line) waiting for the next physics
         step: 50 ms, one item in five of every upload.
         """
-        times = sorted({t for t, n, _f in self._queue if n > self._woken})
-        self._woken = self._n
+        times, self._unwoken = sorted(set(self._unwoken)), []
         return times
 
     def _reorder(self, frames: list) -> list:
