@@ -169,16 +169,16 @@ class InFlight:
         waypoint after it is a planned step, which then counts as loaded too (the new mission
         must fly it next), and the straight way there keeps the whole clearance (routed again,
         it is the same single segment, so every item number after it stays what it was).
-        Holding at every detour point instead was half of all holds on the rooms map."""
+        Holding at every detour point instead was 7 of 15 holds in one run on the rooms map."""
         wps = self.mission.waypoints
         first = wps[loadable[0]]
         if first.step is not None:
             return None, loadable
-        after = [q for q in sorted(wps) if q > loadable[0]][:1]
-        if not after or self.leg_index(wps[after[0]]) is None or \
-                not self.clear(cell_centre(first.cell), wps[after[0]].cell):
+        after = next((q for q in sorted(wps) if q > loadable[0]), None)
+        if after is None or self.leg_index(wps[after]) is None or \
+                not self.clear(cell_centre(first.cell), wps[after].cell):
             return None, loadable
-        return first.cell, loadable[1:] if len(loadable) > 1 else after
+        return first.cell, loadable[1:] or [after]
 
     # -- holds ------------------------------------------------------------------------------
     def hold_mission(self, spec: MissionSpec) -> tuple[Mission | None, str]:
