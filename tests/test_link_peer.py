@@ -318,6 +318,8 @@ class LossyUdpProxy:
     dup: float = 0.0
     jitter: float = 0.0  # uniform extra delay per datagram, seconds: reorders as a side effect
     seed: int = 0
+    from_agent: int = 0  # datagrams taken in from the agent's side, and how many of those it lost
+    dropped_from_agent: int = 0
     forwarded: int = 0
     dropped: int = 0
     duplicated: int = 0
@@ -333,7 +335,9 @@ class LossyUdpProxy:
         class AgentSide(asyncio.DatagramProtocol):
             def datagram_received(self, data, addr):
                 proxy._agent_addr = addr
-                proxy._forward(data, proxy._vehicle_side, ("127.0.0.1", proxy.peer_port))
+                proxy.from_agent += 1
+                if not proxy._forward(data, proxy._vehicle_side, ("127.0.0.1", proxy.peer_port)):
+                    proxy.dropped_from_agent += 1
 
         class VehicleSide(asyncio.DatagramProtocol):
             def datagram_received(self, data, addr):
@@ -344,10 +348,11 @@ class LossyUdpProxy:
         self._vehicle_side, _ = await loop.create_datagram_endpoint(VehicleSide, local_addr=("127.0.0.1", 0))
         return self._agent_side.get_extra_info("sockname")[1]
 
-    def _forward(self, data: bytes, transport, addr) -> None:
+    def _forward(self, data: bytes, transport, addr) -> bool:
+        """Forward ``data`` (or lose it: False)."""
         if self._rng.random() < self.loss:
             self.dropped += 1
-            return
+            return False
         copies = 2 if self._rng.random() < self.dup else 1
         self.duplicated += copies - 1
         loop = asyncio.get_running_loop()
@@ -358,6 +363,7 @@ class LossyUdpProxy:
                 transport.sendto(data, addr)
             else:
                 loop.call_later(delay, self._send_if_open, transport, data, addr)
+        return True
 
     @staticmethod
     def _send_if_open(transport, data, addr) -> None:
@@ -379,6 +385,15 @@ async def _pymavlink_pair(proxy_loss: float = 0.0, **kw):
     return vehicle, proxy, await proxy.start()
 
 
+async def _until(ready, timeout_s: float = 30.0) -> None:
+    """Wait until ``ready()``: the proxy and the vehicle go at the machine's pace, so a test waits
+    for what they did, with a deadline, never a fixed sleep (0.3 s was too short on a slow machine)."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while not ready() and loop.time() < end:
+        await asyncio.sleep(0.005)
+
+
 async def test_proxy_without_faults_forwards_every_datagram():
     vehicle, proxy, port = await _pymavlink_pair()
     agent = mavlink.MAVLink(None, srcSystem=240, srcComponent=191)
@@ -389,7 +404,7 @@ async def test_proxy_without_faults_forwards_every_datagram():
         buf = agent.mission_request_list_encode(1, 1).pack(agent)
         sent.append(buf)
         transport.sendto(buf)
-    await asyncio.sleep(0.2)
+    await _until(lambda: len(vehicle.of_type("MISSION_REQUEST_LIST")) >= 50)
     assert len(vehicle.of_type("MISSION_REQUEST_LIST")) == 50
     assert proxy.dropped == 0
     transport.close()
@@ -404,10 +419,11 @@ async def test_proxy_loses_about_the_asked_fraction():
     transport, _ = await loop.create_datagram_endpoint(asyncio.DatagramProtocol, remote_addr=("127.0.0.1", port))
     for i in range(1000):
         transport.sendto(agent.mission_request_list_encode(1, 1).pack(agent))
-        if i % 20 == 0:
-            await asyncio.sleep(0.002)  # stay under the socket buffers: only the proxy may lose
-    await asyncio.sleep(0.3)
+        if i % 20 == 19:  # stay under the socket buffers: only the proxy may lose
+            await _until(lambda: proxy.from_agent == i + 1)
+    await _until(lambda: len(vehicle.of_type("MISSION_REQUEST_LIST")) >= 1000 - proxy.dropped_from_agent)
     got = len(vehicle.of_type("MISSION_REQUEST_LIST"))
+    assert proxy.from_agent == 1000 and got == 1000 - proxy.dropped_from_agent  # lost by the proxy alone
     assert 630 <= got <= 770
     transport.close()
     proxy.close()
