@@ -133,9 +133,10 @@ class Execution:
 
     # -- sending and starting --------------------------------------------------------------------
     async def send(self, mission: Mission, on_accepted: Callable[[], Awaitable[None]] | None = None) -> dict:
-        """Upload ``mission`` (verified by read-back) and make it the one the agent believes in."""
+        """Upload ``mission`` (verified by read-back from its first flown item) and make it the one the
+        agent believes in."""
         t0, vt0, resends = clock.now(), self.senses.vehicle_time(), self.missions.stats.resends
-        await self.missions.upload(mission.items, on_accepted)
+        await self.missions.upload(mission.items, on_accepted, verify_from=mission.first_flown)
         self.stats.uploads += 1
         vehicle_s = self.senses.vehicle_time() - vt0
         self.upload_s.append(vehicle_s)

@@ -81,6 +81,12 @@ class Mission:
         tail = [seq for seq, wp in self.waypoints.items() if wp.tail]
         return min(tail) if tail else len(self.items)
 
+    @property
+    def first_flown(self) -> int:
+        """The first item a vehicle can fly: the speed item before the first waypoint. Those
+        before it only pad the mission up to the item number a vehicle in flight keeps."""
+        return max(min(self.waypoints, default=1) - 1, 0)
+
 
 def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Waypoint],
                   first_seq: int = 2) -> Mission:

@@ -93,12 +93,14 @@ class Client:
         self.wait(lambda m: m.get_type() == "STATUSTEXT" and m.text == "Flight plan received", 2, "text")
         return [_kind(m) for _t, m in self.log[start:self.cursor] if _kind(m)]
 
-    def download(self) -> tuple[list[str], list]:
+    def download(self, first: int = 0) -> tuple[list[str], list]:
+        """MISSION_REQUEST_LIST, then the items from ``first`` on (the agent's read-back of a
+        mission padded up to the vehicle's item number asks for the flown part only)."""
         start = self.mark()
         self.mav.mission_request_list_send(1, 1, 0)
         count = self.wait(lambda m: m.get_type() == "MISSION_COUNT", 5, "MISSION_COUNT").count
         items = []
-        for seq in range(count):
+        for seq in range(first, count):
             self.mav.mission_request_int_send(1, 1, seq, 0)
             items.append(self.wait(lambda m, s=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == s, 5, "item"))
         self.mav.mission_ack_send(1, 1, 0, 0)
@@ -130,6 +132,7 @@ class Observations:
     upload: list[str] = field(default_factory=list)
     download: list[str] = field(default_factory=list)
     readback: list[tuple] = field(default_factory=list)
+    readback_from_4: tuple[list[str], list[tuple]] = ([], [])  # a read-back of items 4.. only
     replace_upload: list[str] = field(default_factory=list)
     partial_upload: list[str] = field(default_factory=list)
     reached: list[tuple[float, int, tuple[float, float]]] = field(default_factory=list)  # "Reached command #N"
@@ -210,6 +213,8 @@ def flight_script(conn: str) -> Observations:
     obs.download, items = c.download()
     obs.readback = [(i.seq, i.frame, i.command, i.param1, i.param2, i.param3, i.param4, i.x, i.y, round(i.z, 3))
                     for i in items[1:]]
+    kinds, items = c.download(first=4)
+    obs.readback_from_4 = (kinds, [(i.seq, i.frame, i.command, i.x, i.y, round(i.z, 3)) for i in items])
     c.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     auto_index = len(c.log)
     c.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 3)
@@ -341,6 +346,13 @@ def test_mission_transfers_look_alike(flights):
     assert emu.replace_upload == sitl.replace_upload
     assert emu.partial_upload == sitl.partial_upload == ["MISSION_REQUEST 5", "MISSION_REQUEST 6", "ACK 0",
                                                           "TEXT received"]
+
+
+def test_a_read_back_may_start_at_any_item(flights):
+    for who, obs in flights.items():
+        kinds, items = obs.readback_from_4
+        assert kinds == ["COUNT 7", "MISSION_ITEM_INT 4", "MISSION_ITEM_INT 5", "MISSION_ITEM_INT 6"], who
+        assert items == [(r[0], r[1], r[2], r[7], r[8], r[9]) for r in obs.readback[3:]], who
 
 
 def test_read_back_is_normalised_alike(flights):

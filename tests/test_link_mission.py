@@ -200,6 +200,25 @@ async def test_a_silent_partial_upload_is_never_believed():
         assert client.stats.verify_mismatches == 3
 
 
+async def test_a_read_back_from_an_item_on_asks_only_for_those_yet_catches_what_differs():
+    # a mission taking over in flight is padded up to the vehicle's item number: the padding is
+    # never flown, so only the count and the items from the first flown one are read back
+    async with tcp_link() as (vehicle, client):
+        await client.upload(mission(30), verify_from=20)
+        assert stored(vehicle) == as_stored(mission(30))
+        asked = [m.seq for m in vehicle.of_type("MISSION_REQUEST_INT")]
+        assert asked == list(range(20, 30))
+
+        async def tamper():  # the vehicle stores something else than it acknowledged
+            vehicle.mission[25] = dict(vehicle.mission[25], x=vehicle.mission[25]["x"] + 1000)
+
+        with pytest.raises(MissionError, match="read-back differs: item 25: position"):
+            await client.upload(mission(30), tamper, verify_from=20)
+    async with tcp_link(peer_config(keep_only=25)) as (vehicle, client):
+        with pytest.raises(MissionError, match="vehicle holds 25 items, 30 were sent"):
+            await client.upload(mission(30), verify_from=20)
+
+
 async def test_a_vehicle_that_stops_answering_ends_with_a_clear_error():
     async with tcp_link() as (vehicle, client):
         vehicle._on_mission_count = lambda msg: None

@@ -93,11 +93,15 @@ class MissionClient:
     # ---- public operations
 
     async def upload(self, items: Sequence[MissionItem],
-                     on_accepted: Callable[[], Awaitable[None]] | None = None) -> None:
+                     on_accepted: Callable[[], Awaitable[None]] | None = None, verify_from: int = 0) -> None:
         """Upload, then read back and compare; retried as a whole; MissionError if it cannot.
 
         ``on_accepted`` runs the moment the vehicle acknowledges (the mission is live from
         then on), before the read-back: a vehicle in flight may need looking at right away.
+        ``verify_from``: the read-back checks the item count and the items from this one on. A
+        mission that takes over in flight is padded up to the vehicle's item number with items
+        it will never fly (over half of all items sent in a mission); reading those back too
+        only made every upload longer.
         """
         items = list(items)
         self._check_numbering(items)
@@ -108,8 +112,7 @@ class MissionClient:
                 if on_accepted is not None:
                     await on_accepted()
                 if self.verify:
-                    why = mission_difference(items, await self._download_once(), home_item=self.home_item,
-                                             normalise=self.normalise)
+                    why = await self._read_back_difference(items, verify_from)
                     if why:
                         self.stats.verify_mismatches += 1
                         raise _TransferFailed(f"read-back differs: {why}")
@@ -128,7 +131,7 @@ class MissionClient:
         last = "no attempt made"
         for _ in range(self.timing.attempts):
             try:
-                items = await self._download_once()
+                _, items = await self._download_once()
                 self.stats.downloads += 1
                 return items
             except _TransferFailed as exc:
@@ -254,20 +257,31 @@ class MissionClient:
 
     # ---- download
 
-    async def _download_once(self) -> list[MissionItem]:
+    async def _read_back_difference(self, items: list[MissionItem], first: int) -> str | None:
+        """Why the mission on the vehicle is not ``items`` (count, and items from ``first`` on)."""
+        count, got = await self._download_once(first)
+        if count != len(items):
+            return f"vehicle holds {count} items, {len(items)} were sent"
+        return mission_difference(items[first:], got, home_item=self.home_item, normalise=self.normalise)
+
+    async def _download_once(self, first: int = 0) -> tuple[int, list[MissionItem]]:
+        """The vehicle's item count, and its items from ``first`` on (ArduPilot serves any item
+        asked for once the count is out)."""
         with self.conn.subscription(("MISSION_COUNT", "MISSION_ACK") + ITEM_TYPES) as queue:
             count = await self._request_count(queue)
+            first = min(first, count)
             items: list[MissionItem] = []
             misses = 0
-            self._request_item(0)
-            while len(items) < count:
-                nxt = len(items)
+            if count > first:
+                self._request_item(first)
+            while first + len(items) < count:
+                nxt = first + len(items)
                 msg = await next_message(queue, clock.now() + self.timing.item_timeout)
                 if msg is None:
                     misses += 1
                     if misses > self.timing.item_retries:
                         raise _TransferFailed(f"vehicle did not send item {nxt} of {count} after {misses} tries")
-                    if nxt == 0 and misses % 2 == 0:
+                    if nxt == first and misses % 2 == 0:
                         self._use_int_requests = not self._use_int_requests  # maybe it only knows one kind
                     self.stats.resends += 1
                     self._request_item(nxt)
@@ -290,11 +304,11 @@ class MissionClient:
                     self._use_int_requests = False  # it answers in the legacy form: ask that way too
                 items.append(MissionItem.from_msg(msg))
                 misses = 0
-                if len(items) < count:
-                    self._request_item(len(items))
+                if first + len(items) < count:
+                    self._request_item(first + len(items))
             self.conn.send(self.conn.mav.mission_ack_encode(*self._target(), mavlink.MAV_MISSION_ACCEPTED,
                                                             self.mission_type))
-            return items
+            return count, items
 
     async def _request_count(self, queue: asyncio.Queue) -> int:
         msg_out = self.conn.mav.mission_request_list_encode(*self._target(), self.mission_type)
