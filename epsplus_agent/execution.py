@@ -17,8 +17,8 @@ from .clearance import safe_route
 from .events import EventLog
 from .geometry import Cell, GeoFrame, GridFrame
 from .link.connection import MavConnection
-from .link.mission_protocol import MissionClient
-from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, build_mission
+from .link.mission_protocol import MissionClient, MissionError
+from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, build_mission, written_over
 from .options import AgentError, AgentOptions, RunStats
 from .perception import Perception, pose_list
 from .planner.epsplus import EpsilonStarPlus, Step
@@ -133,17 +133,34 @@ class Execution:
 
     # -- sending and starting --------------------------------------------------------------------
     async def send(self, mission: Mission, on_accepted: Callable[[], Awaitable[None]] | None = None) -> dict:
-        """Upload ``mission`` (verified by read-back from its first flown item) and make it the one the
-        agent believes in."""
+        """Send ``mission`` (verified by read-back from the first item written) and make it the one
+        the agent believes in.
+
+        Written in place over the mission the vehicle holds where that can be done (see
+        :func:`~epsplus_agent.mission.written_over`): only the items that differ go over the link,
+        not the padding up to the vehicle's item number nor the unchanged way home. If the
+        vehicle refuses the partial write, the whole mission is uploaded.
+        """
         t0, vt0, resends = clock.now(), self.senses.vehicle_time(), self.missions.stats.resends
-        await self.missions.upload(mission.items, on_accepted, verify_from=mission.first_flown)
+        over = written_over(self.mission, mission, self.spec()) if self.mission and self.opts.partial_writes else None
+        written = len(mission.items)
+        if over is not None:
+            held, first, last = over
+            try:
+                await self.missions.upload(held.items, on_accepted, verify_from=first, write=(first, last))
+                mission, written = held, last - first + 1
+            except MissionError as exc:
+                self.events.emit("partial_write_failed", why=str(exc))
+                over = None
+        if over is None:
+            await self.missions.upload(mission.items, on_accepted, verify_from=mission.first_flown)
         self.stats.uploads += 1
         vehicle_s = self.senses.vehicle_time() - vt0
         self.upload_s.append(vehicle_s)
         self.mission = mission
         if self.on_upload:
             self.on_upload(mission)
-        return {"items": len(mission.items), "ms": round((clock.now() - t0) * 1000, 1),
+        return {"items": len(mission.items), "written": written, "ms": round((clock.now() - t0) * 1000, 1),
                 "vehicle_s": round(vehicle_s, 2), "resends": self.missions.stats.resends - resends}
 
     async def send_in_flight(self, mission: Mission) -> dict:

@@ -115,6 +115,30 @@ def build_mission(spec: MissionSpec, leg: Iterable[Waypoint], tail: Iterable[Way
     return Mission(items, waypoints)
 
 
+def written_over(held: Mission, new: Mission, spec: MissionSpec) -> tuple[Mission, int, int] | None:
+    """``new`` written in place over ``held``, the mission the vehicle holds: what it holds then,
+    and the first and last item to write; None if only a whole upload will do.
+
+    ArduPilot's partial write (MISSION_WRITE_PARTIAL_LIST) replaces items in place and appends at
+    most one, so ``new`` may have at most one item more than ``held``. The vehicle keeps
+    ``held``'s items before ``new``'s first waypoint (in place of the padding and the speed item
+    before that waypoint: a vehicle in flight is past them, one at rest is started at the
+    waypoint), and where ``new`` is shorter, the items after its end become speed items: after
+    the last waypoint (the dock) they change nothing. Only the items that differ are sent; a
+    mission the vehicle holds already is sent as its first waypoint, so that every new mission
+    is acknowledged by the vehicle.
+    """
+    start, n_held = min(new.waypoints, default=0), len(held.items)
+    if start < 1 or len(new.items) > n_held + 1:
+        return None
+    speed = spec.vehicle.speed_for("retreat")
+    items = held.items[:start] + new.items[start:] + \
+        [_speed_item(seq, speed) for seq in range(len(new.items), n_held)]
+    changed = [seq for seq in range(start, len(items)) if seq >= n_held or items[seq] != held.items[seq]]
+    first, last = (changed[0], changed[-1]) if changed else (start, start)
+    return Mission(items, dict(new.waypoints)), first, last
+
+
 def with_holds(spec: MissionSpec, mission: Mission, waits: dict[int, float],
                moved: dict[int, Cell] | None = None) -> Mission:
     """The same mission item for item, with waits at some waypoints and some waypoints moved.

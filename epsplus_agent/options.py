@@ -43,6 +43,7 @@ class AgentOptions:
     resweep_m: float = 0.3           # use a new sonar sweep once the vehicle has moved this far
     clearance_m: float = 0.3         # keep flown legs this far from obstacles and unknown cells
     max_padding: int = 200           # highest item number a mission's first waypoint may take
+    partial_writes: bool = True      # send only the items that changed (MISSION_WRITE_PARTIAL_LIST)
     ready_timeout_s: float = 120.0   # wait this long for a position estimate
     charge: str = "wait"             # at the dock: "wait" for the charger, or "battery_reset" (no charger)
     charge_timeout_s: float = 7200.0  # vehicle seconds to wait at the dock for a full battery

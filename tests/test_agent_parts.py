@@ -14,7 +14,7 @@ from epsplus_agent.events import EventLog
 from epsplus_agent.gauge import Gauge
 from epsplus_agent.geometry import GeoFrame, GridFrame
 from epsplus_agent.legs import Legs
-from epsplus_agent.mission import MissionSpec, VehicleOptions, Waypoint, build_mission
+from epsplus_agent.mission import MissionSpec, VehicleOptions, Waypoint, build_mission, written_over
 from epsplus_agent.options import AgentOptions, RunStats
 from epsplus_agent.perception import Perception
 from epsplus_agent.planner.energy import EnergyModel
@@ -215,3 +215,33 @@ def test_a_join_keeps_the_detour_point_the_vehicle_flies_to_if_the_plan_goes_on_
     join = flight.join(old, old + [Step((8, 4), "coverage", 40.0, True)])
     assert join is not None and (join.seq, join.lead_in, old[join.index].cell) == (3, (4, 2), (5, 3))
     assert flight.join(old, old[:1] + [Step((6, 1), "coverage", 40.0, True)]) is None
+
+
+def test_a_new_mission_is_written_over_the_one_the_vehicle_holds_only_where_it_differs():
+    """In flight to item 3 of the lane mission, a new plan turns right at (5, 3) instead of going
+    down: the vehicle keeps items 0-2 (it is past them), gets the changed items only, and where
+    the new mission is shorter the old items after its end become speed items (nothing to fly
+    after the dock)."""
+    held = lane_mission()  # 0 home, 1 speed, 2 (5, 0), 3 (5, 3), 4 (9, 3), 5 speed, 6 (9, 0) the tail
+    new = build_mission(SPEC, [Waypoint((5, 3), "coverage", step=7), Waypoint((5, 5), "coverage", step=9)],
+                        [Waypoint((9, 5), "retreat", True), Waypoint((9, 0), "retreat", True)], first_seq=3)
+    over = written_over(held, new, SPEC)
+    assert over is not None
+    holds, first, last = over
+    assert holds.items[:3] == held.items[:3] and holds.items[3:] == new.items[3:]
+    assert len(holds.items) == len(held.items) + 1  # one appended: as much as ArduPilot allows
+    assert holds.waypoints == new.waypoints
+    # item 3 (the waypoint flown to) and 5 (the speed item before the way home) are the same
+    assert (first, last) == (4, len(holds.items) - 1) and holds.items[5] == held.items[5]
+    vehicle = held.items + [None]  # what the vehicle holds after the partial write
+    vehicle[first:last + 1] = holds.items[first:last + 1]
+    assert vehicle == holds.items
+    shorter = build_mission(SPEC, [Waypoint((5, 3), "coverage", step=7)], [Waypoint((9, 3), "retreat", True)],
+                            first_seq=3)
+    holds, first, last = written_over(held, shorter, SPEC)
+    assert [i.command for i in holds.items[len(shorter.items):]] == [mavlink.MAV_CMD_DO_CHANGE_SPEED] * \
+        (len(held.items) - len(shorter.items))
+    longer = build_mission(SPEC, [Waypoint((5, 3), "coverage", step=7), Waypoint((5, 5), "coverage", step=9),
+                                  Waypoint((3, 5), "coverage", step=11)],
+                           [Waypoint((9, 5), "retreat", True), Waypoint((9, 0), "retreat", True)], first_seq=3)
+    assert len(longer.items) > len(held.items) + 1 and written_over(held, longer, SPEC) is None

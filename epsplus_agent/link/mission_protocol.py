@@ -93,7 +93,8 @@ class MissionClient:
     # ---- public operations
 
     async def upload(self, items: Sequence[MissionItem],
-                     on_accepted: Callable[[], Awaitable[None]] | None = None, verify_from: int = 0) -> None:
+                     on_accepted: Callable[[], Awaitable[None]] | None = None, verify_from: int = 0,
+                     write: tuple[int, int] | None = None) -> None:
         """Upload, then read back and compare; retried as a whole; MissionError if it cannot.
 
         ``on_accepted`` runs the moment the vehicle acknowledges (the mission is live from
@@ -102,13 +103,22 @@ class MissionClient:
         mission that takes over in flight is padded up to the vehicle's item number with items
         it will never fly (over half of all items sent in a mission); reading those back too
         only made every upload longer.
+
+        ``write`` (first, last): only items first..last are sent, with MISSION_WRITE_PARTIAL_LIST,
+        over the mission the vehicle holds (``items`` is the whole mission it holds afterwards).
+        ArduPilot replaces those items in place and appends at most one (``last`` may be its
+        item count); it refuses more ("Flight plan update rejected", MAV_MISSION_ERROR), so the
+        caller must know what the vehicle holds.
         """
         items = list(items)
         self._check_numbering(items)
+        first, end = write if write is not None else (0, len(items) - 1)
+        if write is not None and not 0 < first <= end < len(items):
+            raise ValueError(f"a partial write of items {first}..{end} of a {len(items)}-item mission")
         last = "no attempt made"
         for _ in range(self.timing.attempts):
             try:
-                await self._upload_once(items)
+                await self._upload_once(items, first, end, partial=write is not None)
                 if on_accepted is not None:
                     await on_accepted()
                 if self.verify:
@@ -174,14 +184,16 @@ class MissionClient:
 
     # ---- upload
 
-    async def _upload_once(self, items: list[MissionItem]) -> None:
-        n = len(items)
+    async def _upload_once(self, items: list[MissionItem], first: int, end: int, partial: bool) -> None:
+        """One transfer of items first..end (all of them: MISSION_COUNT; else a partial write)."""
         t = self.timing
+        start = (self.conn.mav.mission_write_partial_list_encode(*self._target(), first, end, self.mission_type)
+                 if partial else self.conn.mav.mission_count_encode(*self._target(), len(items), self.mission_type))
         with self.conn.subscription(REQUEST_TYPES + ("MISSION_ACK",)) as queue:
-            self._send_count(n)
+            self.conn.send(start)
             requested: int | None = None  # the seq the vehicle asked for last
             highest = -1
-            sent_last = n == 0  # the last item has gone out at least once
+            sent_last = end < first  # the last item has gone out at least once (nothing to send)
             misses = 0
             while True:
                 timeout = t.step_timeout if requested is None else t.item_timeout
@@ -192,14 +204,14 @@ class MissionClient:
                     if misses > budget:
                         if sent_last:
                             return  # everything was sent; only the ACK is missing: the read-back decides
-                        nxt = 0 if requested is None else requested
+                        nxt = first if requested is None else requested
                         raise _TransferFailed(f"vehicle stopped requesting items (waiting on item {nxt} "
                                               f"after {misses} tries)")
                     self.stats.resends += 1
                     if requested is None:
-                        self._send_count(n)
+                        self.conn.send(start)
                     else:
-                        sent_last |= self._resend_items(items, requested) == n - 1
+                        sent_last |= self._resend_items(items, requested, end) == end
                     continue
                 if not self._for_us(msg):
                     continue
@@ -207,18 +219,18 @@ class MissionClient:
                     if self._upload_ack(msg, sent_last):
                         return
                     continue
-                if not 0 <= msg.seq < n:
+                if not first <= msg.seq <= end:
                     continue
                 # Both request kinds are answered with MISSION_ITEM_INT (ArduSub asks with the
                 # legacy MISSION_REQUEST and accepts the INT answer).
                 self.conn.send(items[msg.seq].to_int_msg(self.conn.mav, *self._target()))
-                sent_last |= msg.seq == n - 1
+                sent_last |= msg.seq == end
                 if msg.seq > highest:
                     highest = msg.seq
                     misses = 0
                 requested = msg.seq
 
-    def _resend_items(self, items: list[MissionItem], requested: int) -> int:
+    def _resend_items(self, items: list[MissionItem], requested: int, end: int) -> int:
         """Re-send the requested item and, if ``speculative``, the one after; returns the last seq sent.
 
         After a silence either our item or the vehicle's next request was lost. ArduPilot accepts the
@@ -227,7 +239,7 @@ class MissionClient:
         waiting for the vehicle's own re-request (about 1 s on ArduPilot).
         """
         self.conn.send(items[requested].to_int_msg(self.conn.mav, *self._target()))
-        if self.speculative and requested + 1 < len(items):
+        if self.speculative and requested + 1 <= end:
             self.conn.send(items[requested + 1].to_int_msg(self.conn.mav, *self._target()))
             return requested + 1
         return requested
@@ -251,9 +263,6 @@ class MissionClient:
                 return True  # maybe an answer to a re-sent last item after a lost ACK: read back to know
             raise _TransferFailed(f"vehicle ended the upload: {name}")
         raise MissionError(f"vehicle refused mission: {name}")
-
-    def _send_count(self, n: int) -> None:
-        self.conn.send(self.conn.mav.mission_count_encode(*self._target(), n, self.mission_type))
 
     # ---- download
 
