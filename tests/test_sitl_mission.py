@@ -69,6 +69,11 @@ def _check(tmp_path, out: Outputs, summary: dict) -> None:
     assert summary["covered_cells"] == int((verdict.entered & verdict.reachable).sum())
     events = [e["event"] for e in read_events(out.events)]
     assert {"retreat", "charge", "recharged", "param_set", "param_restored"} <= set(events)
+    # missions are written in place (MISSION_WRITE_PARTIAL_LIST), and the vehicle takes them
+    uploads = [e for e in read_events(out.events) if e["event"] == "upload"]
+    print(f"{len(uploads)} uploads, {sum(u['written'] < u['items'] for u in uploads)} written in place; "
+          f"{sum(u['written'] for u in uploads)} of {sum(u['items'] for u in uploads)} items sent")
+    assert any(u["written"] < u["items"] for u in uploads) and "partial_write_failed" not in events
 
 
 @pytest.mark.sitl
