@@ -41,7 +41,8 @@ class Execution:
         self.link, self.frame, self.opts, self.vehicle = link, frame, opts, vehicle
         self.senses, self.stats, self.events, self.on_upload = senses, stats, events, on_upload
         self.missions = MissionClient(link)
-        self.mission: Mission | None = None
+        self.mission: Mission | None = None  # what the vehicle holds, as its last verified upload left it
+        self._in_doubt = False  # a transfer failed since: only a whole upload is sure to be right
         self.overrun = False  # the last in-flight upload found the vehicle past its join point
         self.upload_s: deque[float] = deque(maxlen=8)  # vehicle seconds per upload, recent ones
         self.hold_s: deque[float] = deque(maxlen=4)    # vehicle seconds per hold, decision to flying again
@@ -142,7 +143,9 @@ class Execution:
         vehicle refuses the partial write, the whole mission is uploaded.
         """
         t0, vt0, resends = clock.now(), self.senses.vehicle_time(), self.missions.stats.resends
-        over = written_over(self.mission, mission, self.spec()) if self.mission and self.opts.partial_writes else None
+        in_place = self.mission is not None and self.opts.partial_writes and not self._in_doubt
+        over = written_over(self.mission, mission, self.spec()) if in_place else None
+        self._in_doubt = True  # until this transfer is read back: one cut short leaves a mix of two
         written = len(mission.items)
         if over is not None:
             held, first, last = over
@@ -154,6 +157,7 @@ class Execution:
                 over = None
         if over is None:
             await self.missions.upload(mission.items, on_accepted, verify_from=mission.first_flown)
+        self._in_doubt = False
         self.stats.uploads += 1
         vehicle_s = self.senses.vehicle_time() - vt0
         self.upload_s.append(vehicle_s)
