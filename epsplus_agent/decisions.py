@@ -53,8 +53,10 @@ def _plan(e: dict) -> str:
 _WORDING: dict[str, tuple[int, Callable[[dict], str]]] = {
     "ready": (INFO, lambda e: f"Agent ready at dock, batt {_pct(e.get('battery'))}"),
     "plan": (INFO, _plan),
-    "retreat": (NOTICE, lambda e: f"Retreat in {e.get('steps_ahead', 0)} steps: E "
-                f"{e.get('energy_left', 0):.0f} then, batt {_pct(e.get('battery_pct'))}"),
+    "retreat": (NOTICE, lambda e: (f"Retreat in {e.get('steps_ahead', 0)} steps: E "
+                                   f"{e.get('energy_left', 0):.0f} then, batt {_pct(e.get('battery_pct'))}")
+                if e.get("reason") != "covered" else
+                f"Home in {e.get('steps_ahead', 0)} steps: all known cells covered"),
     "coming_home": (NOTICE, lambda e: "Coming home on the fail-safe tail"),
     "docked": (INFO, lambda e: f"Docked: trip {e.get('trip')}, batt {_pct(e.get('battery_pct'))}"),
     "charge": (INFO, lambda e: "Charging: battery reset" if e.get("how") == "battery_reset"

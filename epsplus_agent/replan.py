@@ -135,7 +135,7 @@ class Replanner:
                     self.legs.replace([], [])
                     self._held = None
                     return
-            self._log_decisions(old, leg)
+            self._log_decisions(old, leg, states)
             self.legs.replace(leg, states)
             self.senses.take_pending()
             await self._upload(leg, states[-1], join)
@@ -154,20 +154,23 @@ class Replanner:
                         self.legs.steps, self.frame, self.planner.grid.blocked, self.opts, self.vehicle,
                         out.typical_upload_s(), out.slowest_upload_s(), self.legs.first_step)
 
-    def _log_decisions(self, old: list[Step], leg: list[Step]) -> None:
+    def _log_decisions(self, old: list[Step], leg: list[Step], states: list[EpsilonStarPlus]) -> None:
         self.stats.replans += 1
         kinds = {s.segment for s in leg}
         turn = next((i for i, s in enumerate(leg) if s.segment == "retreat"), None)
         if turn is not None and not any(s.segment == "retreat" for s in old):
             # planned ahead, often a whole leg before the vehicle gets there: say where it turns
-            # home and with what, not only where the vehicle is now (on the dock, at the start)
+            # home, why and with what, not only where the vehicle is now (on the dock, at the start)
             self.stats.retreats += 1
             before = leg[turn - 1] if turn else None
+            energy = states[turn].retreat_why != "covered"
             self.events.emit("retreat", at=list(self.planner.position), turns_at=list(before.cell if before else
                                                                                self.planner.position),
                              steps_ahead=turn, energy_left=before.energy_left if before else self.planner.energy_left,
                              energy_now=self.planner.energy_left, battery_pct=self.senses.battery_pct(),
-                             why="energy left there would not cover the next waypoint and the way home")
+                             reason="energy" if energy else "covered",
+                             why="energy left there would not cover the next waypoint and the way home" if energy
+                             else "nothing known is left to cover: home, unless the sonar shows more on the way")
         self.events.emit("plan", steps=[list(s.cell) for s in leg], segments=sorted(kinds),
                          energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg",
                          plan_ms=round(self._plan_ms, 1))

@@ -42,6 +42,11 @@ def test_every_decision_fits_a_statustext_in_ascii_with_ardupilots_severities():
     assert describe({"event": "retreat"}).severity == NOTICE
     assert describe({"event": "docked", "trip": 1}).severity == INFO
     assert describe({"event": "aborted", "why": "no heartbeat"}).text == "Aborted: no heartbeat"
+    # a leg that ends at home because all that is known is covered is not a retreat for energy
+    assert describe({"event": "retreat", "reason": "covered", "steps_ahead": 216}).text == \
+        "Home in 216 steps: all known cells covered"
+    assert describe({"event": "retreat", "reason": "energy", "steps_ahead": 4, "energy_left": 9.6,
+                     "battery_pct": 31.0}).text.startswith("Retreat in 4 steps: E 10 then")
 
 
 def test_the_routine_of_every_leg_is_not_sent():

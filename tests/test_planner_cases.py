@@ -153,3 +153,23 @@ def test_retreat_now_ends_the_trip_at_the_dock_and_the_coverage_goes_on(cut):
         p.observe(obs.free, obs.obstacles)
     assert p.done and p.position == world.dock
     assert not uncovered_reachable(world, result)
+
+
+def test_a_retreat_says_whether_energy_or_the_end_of_known_work_sent_it_home():
+    """The agent tells the operator why the vehicle turns home: every retreat but the last is for
+    energy; the last one is taken because nothing known is left to cover."""
+    from epsplus_agent.planner.sensing import SimulatedSonar
+
+    world = map_from_text("\n".join(["." * 12] * 12))
+    planner = EpsilonStarPlus(PlannerConfig(shape=world.shape, dock=world.dock, energy=EnergyModel(60.0)))
+    sonar = SimulatedSonar(world.blocked, 5.0, 72)
+    planner.observe(*sonar.sense_arrays(world.dock))
+    why, segment = [], None
+    while (step := planner.next_step()) is not None:
+        if step.segment == "retreat" and segment != "retreat":
+            why.append(planner.retreat_why)
+        segment = step.segment
+        planner.observe(*sonar.sense_arrays(step.cell))
+        if planner.needs_recharge:
+            planner.recharge()
+    assert len(why) >= 3 and why[:-1] == ["energy"] * (len(why) - 1) and why[-1] == "covered"

@@ -75,6 +75,9 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
         self.goal: Cell | None = None  # transit goal during coverage
         self.retreat_from: Cell | None = None
         self.retreat_heading: tuple[float, float] = self.heading
+        # why the last retreat began: "energy" (the way home would not be paid for after the next
+        # move) or "covered" (nothing known is left to cover); for the agent's log, not saved
+        self.retreat_why = ""
         self.trip_covered = 0
         self.covered = 0
         self.epoch = 0  # number of cells that became known free
@@ -286,7 +289,7 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
         self.plan, self.goal = [], None
         if not final:
             self.retreat_from, self.retreat_heading = self.position, self.heading
-        self.phase = "retreat"
+        self.phase, self.retreat_why = "retreat", "covered" if final else "energy"
         if self.position == self.dock:
             self._arrive_home()
             if final and self.done:
