@@ -74,12 +74,10 @@ class Replanner:
         if not self.out.flying() or self.mission is None:
             return 0
         flight = self._in_flight()
-        ahead, seq, wps = flight.ahead(), flight.seq, self.mission.waypoints
-        # the waypoint it flies to: the current item, or the next one if the current one is the
-        # committed cell (it is there, or just past it, before MISSION_CURRENT says so)
-        if not ahead or not (ahead[0] == seq or (seq in wps and wps[seq].cell == self.planner.position)):
+        wps, seq = self.mission.waypoints, flight.flying_to()
+        if seq is None:
             return 0
-        target = wps[ahead[0]]
+        target = wps[seq]
         if target.tail or flight.leg_index(target) is None or not flight.clear_from_here(target.cell):
             return 0
         j = 0

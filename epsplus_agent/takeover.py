@@ -117,6 +117,22 @@ class InFlight:
         later = [q for q in sorted(mission.waypoints) if q >= seq]
         return list(itertools.dropwhile(lambda q: mission.waypoints[q].cell == self.committed, later))
 
+    def flying_to(self) -> int | None:
+        """The item number of the waypoint the vehicle flies to, if the agent knows it.
+
+        That is the current item, or the next waypoint if the current one is the committed cell
+        (it is there, or just past it, before MISSION_CURRENT says so) or no waypoint of this
+        mission: a join that landed while it flew to the committed cell starts after it, and
+        that item number is padding in the new mission. (Taken for unknown there, the plan was
+        made from the committed cell and turned before the waypoint the vehicle has loaded: 3 of
+        the 6 holds on room-32, seed 1, once uploads were fast.)
+        """
+        ahead, seq = self.ahead(), self.seq
+        wps = self.mission.waypoints if self.mission is not None else {}
+        if not ahead or not (ahead[0] == seq or seq not in wps or wps[seq].cell == self.committed):
+            return None
+        return ahead[0]
+
     # -- joins ------------------------------------------------------------------------------
     def loadable(self) -> list[int]:
         """Item numbers of the waypoints the vehicle may have loaded by the time an upload lands:

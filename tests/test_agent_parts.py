@@ -245,3 +245,19 @@ def test_a_new_mission_is_written_over_the_one_the_vehicle_holds_only_where_it_d
                                   Waypoint((3, 5), "coverage", step=11)],
                            [Waypoint((9, 5), "retreat", True), Waypoint((9, 0), "retreat", True)], first_seq=3)
     assert len(longer.items) > len(held.items) + 1 and written_over(held, longer, SPEC) is None
+
+
+def test_the_waypoint_a_vehicle_flies_to_is_known_when_its_item_is_padding_of_the_new_mission():
+    """A join that landed while the vehicle flew to the committed cell's waypoint (item 2) starts
+    the new mission at item 3: item 2 is padding there. The vehicle still flies to item 2's old
+    waypoint, then to item 3: item 3 is what it flies to, not "unknown" (which made the next plan
+    start from the committed cell and turn before the waypoint it had loaded: a hold)."""
+    leg = [Waypoint(c, "coverage", step=1 + LANE.index(c)) for c in [(5, 3), (9, 3)]]
+    joined = build_mission(SPEC, leg, [Waypoint((9, 0), "retreat", True)], first_seq=3)
+    assert 2 not in joined.waypoints and joined.waypoints[3].cell == (5, 3)
+    north, east = FRAME.cell_to_local((5, 0))
+    flight = InFlight(joined, 2, Pose(10.0, north + 0.3, east, 2.0, 0.5), (5, 0),
+                      [Step(c, "coverage", 50.0, True) for c in LANE[4:]], FRAME, np.zeros((10, 10), dtype=bool),
+                      OPTS, VehicleOptions(), 1.0, 1.0, 5)
+    assert flight.flying_to() == 3
+    assert in_flight(lane_mission(), 3, 5.0, 0.0, LANE[4:]).flying_to() == 3  # the current item itself
