@@ -46,8 +46,8 @@ _BACKWARDS_S = 1.0            # boot time jumping back more than this = a new ru
 _POSITIONS = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
 # What a replay reads; everything else in the log is skipped.
 TLOG_TYPES = {*_POSITIONS, "ATTITUDE", "OBSTACLE_DISTANCE", "DISTANCE_SENSOR", "VFR_HUD", "MISSION_COUNT",
-              "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK", "MISSION_CLEAR_ALL", "MISSION_CURRENT",
-              "EKF_STATUS_REPORT"}
+              "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK", "MISSION_WRITE_PARTIAL_LIST", "MISSION_CLEAR_ALL",
+              "MISSION_CURRENT", "EKF_STATUS_REPORT"}
 
 
 @dataclass(frozen=True)
@@ -89,32 +89,56 @@ class Replay:
 # -- missions -----------------------------------------------------------------------------
 @dataclass
 class _Missions:
-    """The mission the vehicle flies: uploads (or read-backs) take effect when accepted."""
+    """The mission the vehicle flies: uploads (or read-backs) take effect when accepted.
+
+    A partial write (MISSION_WRITE_PARTIAL_LIST) replaces its items over the mission in force, and
+    a read-back may start at any item (the agent reads back only what it wrote): both leave the
+    items before their first one as they were.
+    """
 
     active: dict[int, object] = field(default_factory=dict)
     current: int | None = None
     speeds: set[float] = field(default_factory=set)
     _pending: dict[int, object] | None = None
-    _count: int = 0
+    _count: int = 0                      # after MISSION_COUNT: the item count
+    _span: tuple[int, int] | None = None  # after MISSION_WRITE_PARTIAL_LIST: the items it replaces
 
     def feed(self, msg) -> None:
         kind = msg.get_type()
         if getattr(msg, "mission_type", 0) != mavlink.MAV_MISSION_TYPE_MISSION:
             return
         if kind == "MISSION_COUNT":
-            self._pending, self._count = {}, msg.count
+            self._pending, self._count, self._span = {}, msg.count, None
+        elif kind == "MISSION_WRITE_PARTIAL_LIST":
+            self._pending, self._span = {}, (msg.start_index, msg.end_index)
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and self._pending is not None:
             self._pending[msg.seq] = msg
             if msg.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and msg.param2 > 0:
                 self.speeds.add(round(float(msg.param2), 3))
         elif kind == "MISSION_ACK" and msg.type == mavlink.MAV_MISSION_ACCEPTED:
             # Error acks (out-of-sequence re-sends, timeouts) do not end a transfer that later succeeds.
-            if self._pending is not None and len(self._pending) >= self._count:
-                self.active, self._pending = self._pending, None
+            self._take_pending()
         elif kind == "MISSION_CLEAR_ALL":
             self.active = {}
         elif kind == "MISSION_CURRENT":
             self.current = msg.seq
+
+    def _take_pending(self) -> None:
+        """A transfer ended: if none of its items is missing, they are in force now. A partial
+        write replaces items start..end and keeps the rest; after MISSION_COUNT the transfer is
+        items first..count-1 (an upload from 0, or a read-back from any item), and the items
+        before its first one stay as they were."""
+        got = self._pending
+        if not got:
+            if got is not None and self._span is None and self._count == 0:
+                self.active, self._pending = {}, None  # an empty upload clears the mission
+            return
+        first, last = self._span or (min(got), self._count - 1)
+        if set(got) != set(range(first, last + 1)):
+            return
+        after = {seq: item for seq, item in self.active.items() if seq > last} if self._span else {}
+        kept = {seq: item for seq, item in self.active.items() if seq < first}
+        self.active, self._pending = {**kept, **got, **after}, None
 
     def commanded_speed(self) -> float | None:
         if self.current is None:

@@ -283,3 +283,32 @@ def test_a_missing_or_foreign_file_is_one_line_and_exit_2(tmp_path, capsys, cont
 def test_a_bad_cell_size_is_exit_2(log, capsys, cell):
     assert cli.main(["plot", str(log), "--cell", cell]) == 2
     assert "--cell" in capsys.readouterr().err
+
+
+def test_the_mission_in_force_follows_partial_writes_and_read_backs_from_an_item_on():
+    """The plot colours a track by the speed the mission in force commands: after a partial
+    write (the agent's missions in flight) and a read-back of only the items written, the
+    mission in force is the old one with those items replaced."""
+    from epsplus_agent.replay import _Missions
+
+    m = mav.MAVLink(None, srcSystem=240, srcComponent=191)
+
+    def item(seq, speed=None):
+        if speed is None:
+            return m.mission_item_int_encode(1, 1, seq, 6, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, seq, seq, -2, 0)
+        return m.mission_item_int_encode(1, 1, seq, 2, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1, speed, -1, 0, 0, 0, 0, 0)
+
+    def transfer(start, items, missions):
+        for msg in [start, *items, m.mission_ack_encode(1, 1, mav.MAV_MISSION_ACCEPTED, 0)]:
+            missions.feed(msg)
+
+    missions = _Missions()
+    transfer(m.mission_count_encode(1, 1, 5, 0), [item(0), item(1, 0.5), item(2), item(3), item(4)], missions)
+    missions.feed(m.mission_current_encode(4))
+    assert missions.commanded_speed() == 0.5
+    transfer(m.mission_write_partial_list_encode(1, 1, 3, 5, 0), [item(3, 1.0), item(4), item(5)], missions)
+    assert sorted(missions.active) == [0, 1, 2, 3, 4, 5] and missions.commanded_speed() == 1.0
+    transfer(m.mission_count_encode(1, 1, 6, 0), [item(4), item(5)], missions)  # a read-back of 4.. only
+    assert sorted(missions.active) == [0, 1, 2, 3, 4, 5] and missions.commanded_speed() == 1.0
+    transfer(m.mission_write_partial_list_encode(1, 1, 2, 3, 0), [item(2)], missions)  # item 3 lost: no effect
+    assert missions.active[3].command == mav.MAV_CMD_DO_CHANGE_SPEED
