@@ -261,3 +261,28 @@ def test_the_waypoint_a_vehicle_flies_to_is_known_when_its_item_is_padding_of_th
                       OPTS, VehicleOptions(), 1.0, 1.0, 5)
     assert flight.flying_to() == 3
     assert in_flight(lane_mission(), 3, 5.0, 0.0, LANE[4:]).flying_to() == 3  # the current item itself
+
+
+def test_a_hold_never_sends_the_vehicle_along_its_way_home():
+    """Flying to the leg's last waypoint (2, 3), the next waypoints are the way home. A wait there
+    would take the vehicle towards the dock and back again: the wait goes where its leg ends,
+    or, if the way on from there is not clear, the vehicle is stopped (GUIDED) instead."""
+    leg = [Waypoint(c, "coverage", step=i + 1) for i, c in enumerate([(5, 0), (5, 3), (2, 3)])]
+    tail = [Waypoint(c, "retreat", True) for c in [(2, 7), (9, 7), (9, 0)]]
+    m = build_mission(SPEC, leg, tail, first_seq=2)
+    seqs = sorted(m.waypoints)
+    assert [m.waypoints[q].cell for q in seqs] == [(5, 0), (5, 3), (2, 3), (2, 7), (9, 7), (9, 0)]
+    north, east = FRAME.cell_to_local((3, 3))
+    blocked = np.zeros((10, 10), dtype=bool)
+
+    def flight():
+        return InFlight(m, seqs[2], Pose(10.0, north, east, 2.0, 0.5), (5, 3), [Step((2, 3), "coverage", 50.0, True)],
+                        FRAME, blocked, OPTS, VehicleOptions(), 1.0, 1.0, 3)
+
+    held, why = flight().hold_mission(SPEC)
+    assert why == ""
+    waits = sorted(q for q, wp in held.waypoints.items() if wp.hold_s)
+    assert waits == seqs[3:5] and held.waypoints[seqs[3]].cell == (2, 3)  # it waits where its leg ends
+    blocked[5:7, 5] = True  # the straight way on from (2, 3) to (9, 7) is no longer clear
+    held, why = flight().hold_mission(SPEC)
+    assert held is None and why == "the first wait ahead would be on the way home"
