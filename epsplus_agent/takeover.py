@@ -28,6 +28,9 @@ from .planner.epsplus import Step
 from .telemetry import Pose
 
 
+FAR_HOLD_M = 2.0  # a wait more than this beyond the upload's reach is moved nearer, or becomes a stop
+
+
 @dataclass(frozen=True)
 class Join:
     """Where a new plan takes over in flight: its leg index, and the item number it gets.
@@ -234,9 +237,24 @@ class InFlight:
                 return None, "the first wait ahead would be on the way home"
         if cell != wps[ahead[i]].cell and i + 1 < len(ahead) and self.clear(cell_centre(cell), wps[ahead[i + 1]].cell):
             moved[ahead[i]] = cell
+        if ahead[i] not in moved and math.dist(prev, self.frame.cell_to_local(wps[ahead[i]].cell)) > reach + FAR_HOLD_M:
+            # a long way with no planned cell on it (a transit): where the reach runs out, or a stop
+            # (den312d: a wait 33 cells on, flown there and back, docked at 2 %)
+            cell = self._cell_along(prev, wps[ahead[i]].cell, reach)
+            way_on = wps[ahead[i + 1]].cell if i + 1 < len(ahead) else wps[ahead[i]].cell
+            if self.blocked[cell] or not self.clear(self.frame.local_to_grid(*prev), cell) or \
+                    not self.clear(cell_centre(cell), way_on):
+                return None, "the first wait ahead is far down a long leg"
+            moved[ahead[i]] = cell
         # whole seconds: ArduPilot keeps a waypoint's hold time as an integer
         wait = float(math.ceil(min(self.opts.hold_max_s, max(self.opts.hold_min_s, 3 * self.slowest_upload_s))))
         return with_holds(spec, self.mission, {q: wait for q in ahead[i:i + 2]}, moved), ""
+
+    def _cell_along(self, start: tuple[float, float], goal: Cell, metres: float) -> Cell:
+        """The cell ``metres`` along the straight way from ``start`` (local metres) to ``goal``."""
+        end = self.frame.cell_to_local(goal)
+        t = min(1.0, max(metres, 0.0) / max(math.dist(start, end), 1e-9))
+        return self.frame.local_to_cell(start[0] + t * (end[0] - start[0]), start[1] + t * (end[1] - start[1]))
 
     def _hold_cell(self, start: tuple[float, float], start_wp: Waypoint | None, target_wp: Waypoint,
                    reach: float) -> Cell:

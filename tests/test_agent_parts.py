@@ -286,3 +286,25 @@ def test_a_hold_never_sends_the_vehicle_along_its_way_home():
     blocked[5:7, 5] = True  # the straight way on from (2, 3) to (9, 7) is no longer clear
     held, why = flight().hold_mission(SPEC)
     assert held is None and why == "the first wait ahead would be on the way home"
+
+
+def test_a_hold_on_a_long_transit_waits_where_the_upload_s_reach_runs_out_or_stops():
+    """The next waypoint is 9 m on with no planned cell on the way (a transit). Waiting there
+    would fly the vehicle 9 m on and 9 m back: the wait goes where the reach runs out, or, if the
+    way on from there is not clear, the vehicle is stopped (GUIDED) instead."""
+    leg = [Waypoint((5, 0), "coverage", step=1), Waypoint((5, 9), "coverage", step=2)]
+    m = build_mission(SPEC, leg, [Waypoint(c, "retreat", True) for c in [(9, 9), (9, 0)]], first_seq=2)
+    seqs = sorted(m.waypoints)
+    north, east = FRAME.cell_to_local((6, 0))
+    blocked = np.zeros((10, 10), dtype=bool)
+
+    def flight():
+        return InFlight(m, seqs[0], Pose(10.0, north, east, 2.0, 0.5), (6, 0),
+                        [Step((5, 0), "coverage", 50.0, True), Step((5, 9), "coverage", 40.0, True)],
+                        FRAME, blocked, OPTS, VehicleOptions(), 1.0, 1.0, 1)
+
+    held, why = flight().hold_mission(SPEC)
+    assert why == "" and held.waypoints[seqs[1]].hold_s and held.waypoints[seqs[1]].cell in {(5, 0), (5, 1), (5, 2)}
+    blocked[6:9, 3:6] = True  # from there the way on to (9, 9) is no longer clear
+    held, why = flight().hold_mission(SPEC)
+    assert held is None and why == "the first wait ahead is far down a long leg"
