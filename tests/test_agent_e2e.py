@@ -45,8 +45,8 @@ def test_tlog_reads_back_with_telemetry_rates_and_every_transfer(flown):
             local.append(msg.time_boot_ms / 1000.0)
         elif kind == "BATTERY_STATUS" and src == 1:
             battery += 1
-        elif kind == "MISSION_COUNT" and src != 1:
-            counts_out += 1
+        elif kind in ("MISSION_COUNT", "MISSION_WRITE_PARTIAL_LIST") and src != 1:
+            counts_out += 1  # a whole upload, or one written in place
         elif kind == "MISSION_ACK" and src == 1 and msg.type == mavutil.mavlink.MAV_MISSION_ACCEPTED:
             acks_in += 1
     sim_seconds = local[-1] - local[0]
