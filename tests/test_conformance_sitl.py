@@ -90,7 +90,9 @@ class Client:
                 self.mav.mission_item_int_send(1, 1, m.seq, *items[m.seq])
             elif m.get_type() == "MISSION_ACK":
                 ack = m
-        self.wait(lambda m: m.get_type() == "STATUSTEXT" and m.text == "Flight plan received", 2, "text")
+        received = lambda m: m.get_type() == "STATUSTEXT" and m.text == "Flight plan received"  # noqa: E731
+        if not any(received(m) for _t, m in self.log[start:self.cursor]):  # it may come just before the ACK
+            self.wait(received, 2, "text")
         return [_kind(m) for _t, m in self.log[start:self.cursor] if _kind(m)]
 
     def download(self, first: int = 0) -> tuple[list[str], list]:
@@ -174,15 +176,20 @@ def _early_upload(c: Client, obs: Observations) -> None:
 
 
 def _boot(c: Client, obs: Observations) -> None:
-    """Until the EKF reports a good horizontal position: what the vehicle says about where it is."""
+    """Until the EKF reports a good horizontal position: what the vehicle says about where it is.
+
+    Every message since this step began counts, each at the vehicle time it came with: under
+    load the client lags, and what arrived while it waited for the mode refusal, or the time of
+    the newest message instead of this one's, made a stage look late (21.3 s, not 19.2 s)."""
+    begin = len(c.log)
     c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 32, 100000, 0, 0, 0, 0, 0)
     ack = c.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 3)
     text = c.wait(lambda m: m.get_type() == "STATUSTEXT" and "Mode" in m.text, 2, "refusal")
     obs.auto_refused = (ack.result, text.text)
-    c.mark()
+    c.cursor = begin
     while True:
         m = c.wait(lambda m: True, 90, "EKF position")
-        kind, t = m.get_type(), c.t
+        kind, t = m.get_type(), c.log[c.cursor - 1][0]
         if kind == "EKF_STATUS_REPORT" and (not obs.ekf_flags or obs.ekf_flags[-1] != m.flags):
             obs.ekf_flags.append(m.flags)
             if m.flags & EKF_POS_HORIZ_ABS and not m.flags & EKF_CONST_POS:
