@@ -340,7 +340,8 @@ async def test_vehicle_requiring_signing_ignores_an_unsigned_agent():
 
 def test_signing_timestamp_never_goes_backwards(tmp_path):
     store = SigningTimestampStore(tmp_path / "ts")
-    assert store.initial() >= signing_now() - 1
+    before = signing_now()  # read first: the clock ticks (10 us) between two reads on a slow machine
+    assert store.initial() >= before
     future = signing_now() + 10**9  # as if the clock had been set back after a run
     store.save(future)
     assert store.initial() > future
