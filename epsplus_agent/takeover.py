@@ -231,7 +231,7 @@ class InFlight:
         cell = self._hold_cell(prev, wps[ahead[i - 1]] if i else None, wps[ahead[i]], reach)
         if wps[ahead[i]].tail:
             # not on the way home: the vehicle would fly towards the dock, wait, and fly all the
-            # way back (den312d: 33 cells each way, docked at 2 %). Where its loaded leg ends instead.
+            # way back. Where its loaded leg ends instead.
             cell = wps[ahead[i - 1]].cell if i else self.committed
             if i + 1 >= len(ahead) or not self.clear(cell_centre(cell), wps[ahead[i + 1]].cell):
                 return None, "the first wait ahead would be on the way home"
