@@ -11,6 +11,13 @@ Two plans are shown: by the scenario's model ("plan"), and at what a metre cost 
 its battery in the flown run ("@cost": the model's costs times that ratio), which is the plan the
 agent really flies (it plans with the battery's figure).
 
+Where a flown mission is longer than its plan, two columns say which part of the agent it comes
+from: "steps m" is the path of the cells the agent committed to, one after another (its
+``step`` events), so "track/steps" is what flying them cost over their straight lines
+(execution: overshoot, holds, rejoins) and "steps" over "@cost m" is what its decisions cost over
+the planner's own (sensing between cells and with noise, planning ahead of the vehicle, the
+energy it believed it had). flown / @cost = track/steps x steps/@cost.
+
     python3 benchmarks/simulate.py                 # the paper's two scenarios and the four public maps
     python3 benchmarks/simulate.py --only paper    # names containing "paper"
     python3 benchmarks/simulate.py --seeds 20 --only paper   # collisions / flat batteries over 20 seeds
@@ -19,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import tempfile
 import time
 from dataclasses import replace
@@ -63,10 +71,16 @@ def flown(cfg, world, seed: int, keep: Path | None = None) -> dict:
         t0 = time.perf_counter()
         summary = lockstep.run(simulate(cfg, world, out, None, emulator_options={"faults": noise(seed)}))
         summary["wall_s"] = time.perf_counter() - t0
-        kinds = [e["event"] for e in read_events(out.events)]
+        events = list(read_events(out.events))
+        kinds = [e["event"] for e in events]
         summary["holds"] = kinds.count("hold")
         summary["docked"] = kinds.count("docked")
+        summary["steps_m"] = world.cell_m * _length([tuple(e["cell"]) for e in events if e["event"] == "step"])
     return summary
+
+
+def _length(cells: list[tuple[int, int]]) -> float:
+    return sum(math.dist(a, b) for a, b in zip(cells, cells[1:]))
 
 
 def planned(cfg, world, cost: float = 1.0) -> dict:
@@ -99,7 +113,7 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     print(f"{'scenario':18s}{'cells':>6s}{'cov %':>7s}{'flown m':>9s}{'plan m':>8s}{'ratio':>7s}{'trips':>6s}"
-          f"{'plan':>5s}{'cost':>6s}{'@cost m':>8s}{'ratio':>6s}{'trips':>6s}"
+          f"{'plan':>5s}{'cost':>6s}{'@cost m':>8s}{'ratio':>6s}{'trips':>6s}{'steps m':>8s}{'track/steps':>12s}"
           f"{'holds':>6s}{'/trip':>6s}{'uploads':>8s}{'coll':>5s}{'flat':>5s}{'min %':>6s}{'wall s':>8s}")
     for name, cfg_path, map_path in SCENARIOS:
         if args.only not in name:
@@ -119,13 +133,15 @@ def main() -> None:
                    "ratio": path / plan_path, "trips": s["trips"], "plan_trips": plan["trips"],
                    "learned_cost": cost, "plan_at_cost_m": at_cost["path_length_m"]["total"],
                    "ratio_at_cost": path / at_cost["path_length_m"]["total"], "plan_at_cost_trips": at_cost["trips"],
+                   "steps_m": s["steps_m"], "track_over_steps": path / s["steps_m"],
                    "holds": s["holds"], "holds_per_trip": s["holds"] / max(s["trips"], 1), "uploads": s["uploads"],
                    "collisions": s["collisions"], "ran_flat": s["ran_flat"], "true_min_pct": s["true_min_battery_pct"],
                    "wall_s": s["wall_s"], "sim_time_s": s["sim_time_s"]}
             rows.append(row)
             print(f"{name:18s}{row['cells']:6d}{row['coverage_pct']:7.1f}{path:9.0f}{plan_path:8.0f}{row['ratio']:7.2f}"
                   f"{row['trips']:6d}{row['plan_trips']:5d}{cost:6.2f}{row['plan_at_cost_m']:8.0f}"
-                  f"{row['ratio_at_cost']:6.2f}{row['plan_at_cost_trips']:6d}{row['holds']:6d}{row['holds_per_trip']:6.1f}"
+                  f"{row['ratio_at_cost']:6.2f}{row['plan_at_cost_trips']:6d}{row['steps_m']:8.0f}"
+                  f"{row['track_over_steps']:12.3f}{row['holds']:6d}{row['holds_per_trip']:6.1f}"
                   f"{row['uploads']:8d}{row['collisions']:5d}{int(row['ran_flat']):5d}{row['true_min_pct']:6.1f}"
                   f"{row['wall_s']:8.1f}", flush=True)
     if args.json:
