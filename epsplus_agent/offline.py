@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,11 +32,16 @@ class RunResult:
 
 def run(world: GridMap, energy: EnergyModel = EnergyModel(), sensor_range_m: float = 5.0,
         beams: int = 72, strategy: str | None = None, max_steps: int | None = None,
-        partial: bool = False, **planner_options) -> RunResult:
+        partial: bool = False, late: int = 0, **planner_options) -> RunResult:
     """Cover ``world`` from its dock; stops at the planner's end.
 
     ``strategy`` None is the planner's default. ``max_steps`` is a safety net (an error when
     hit), or with ``partial`` a deliberate cut-off (benchmarks time a run in progress).
+
+    ``late``: each step's reading reaches the planner only after ``late`` more steps are
+    decided. A vehicle that flies on while the next mission is planned and uploaded decides a
+    cell or two ahead of where it has sensed; this is what that costs the planner alone. Readings
+    still pending are all taken when the planner has nothing left to do, and on the dock.
     """
     if strategy is not None:
         planner_options["strategy"] = strategy
@@ -46,22 +52,35 @@ def run(world: GridMap, energy: EnergyModel = EnergyModel(), sensor_range_m: flo
     limit = max_steps if max_steps is not None else 50 * world.blocked.size + 1000
     result = RunResult([], planner)
     _sense(planner, sonar, world.dock, result)
+    pending: deque = deque()  # cells stepped on whose reading has not reached the planner yet
     while len(result.steps) < limit:
         t0, c0 = time.perf_counter(), time.thread_time()
         step = planner.next_step()
         result.decision_ms.append((time.perf_counter() - t0) * 1e3)
         result.decision_cpu_ms.append((time.thread_time() - c0) * 1e3)
         if step is None:
-            break
+            if not pending:
+                break
+            _sense_pending(planner, sonar, pending, 0, result)
+            continue
         result.steps.append(step)
-        _sense(planner, sonar, step.cell, result)
+        pending.append(step.cell)
+        _sense_pending(planner, sonar, pending, late, result)
         if planner.needs_recharge:
+            _sense_pending(planner, sonar, pending, 0, result)
             planner.recharge()
     else:
         if partial:
             return result
         raise RuntimeError(f"planner did not finish within {limit} steps")
     return result
+
+
+def _sense_pending(planner: EpsilonStarPlus, sonar: SimulatedSonar, pending: deque, keep: int,
+                   result: RunResult) -> None:
+    """The oldest pending readings reach the planner, until ``keep`` are left."""
+    while len(pending) > keep:
+        _sense(planner, sonar, pending.popleft(), result)
 
 
 def _sense(planner: EpsilonStarPlus, sonar: SimulatedSonar, cell, result: RunResult) -> None:

@@ -41,3 +41,16 @@ def test_identical_input_gives_identical_output(world, strategy):
     a = run(world, energy, strategy=strategy).steps
     b = run(world, energy, strategy=strategy).steps
     assert a == b
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(worlds(), st.sampled_from([30.0, 60.0, 320.0]), st.sampled_from(STRATEGIES), st.integers(1, 3))
+def test_readings_that_come_late_still_give_a_safe_complete_run(world, capacity, strategy, late):
+    """The agent decides a cell or two ahead of where the vehicle has sensed: a planner told of
+    each reading only ``late`` steps on must still cover all it can reach, keep its reserve and
+    keep clear of obstacles it had not seen when it chose the step."""
+    energy = EnergyModel(capacity, 1.0, 0.5)
+    result = run(world, energy, 5.0, strategy=strategy, late=late)
+    assert_run_is_sound(world, energy, result)
+    assert_clearance(world, result)
+    assert_left_only_beyond_reach(world, result, capacity)
