@@ -17,12 +17,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 
-from simulate import SCENARIOS, config_for
-from epsplus_agent.offline import run, summary_dict
-from epsplus_agent.session import flight_energy
-from epsplus_agent.world import load_map
+from simulate import planned, scenarios
 
 
 def main() -> None:
@@ -34,20 +30,11 @@ def main() -> None:
     args = ap.parse_args()
     print(f"{'scenario':18s}{'cost':>6s}" + "".join(f"{f'k={k} m (trips)':>18s}{f'x k={args.late[0]}':>7s}" for k in args.late)
           + f"{'cov %':>7s}{'s':>6s}")
-    for name, cfg_path, map_path in SCENARIOS:
-        if args.only not in name:
-            continue
-        cfg = config_for(cfg_path, map_path)
-        sc = cfg.scenario
-        world = load_map(sc.map.file, sc.map.dock, sc.map.cell_m)
-        energy = flight_energy(cfg)
-        energy = replace(energy, coverage_per_m=energy.coverage_per_m * args.cost,
-                         travel_per_m=energy.travel_per_m * args.cost)
+    for name, cfg, world in scenarios(args.only):
         t0 = time.perf_counter()
         line, base, worst = f"{name:18s}{args.cost:6.2f}", None, 100.0
         for k in args.late:
-            s = summary_dict(world, energy, run(world, energy, sc.sensor.range_m, sc.sensor.beams,
-                                                sc.planner.strategy, late=k), sc.planner.strategy)
+            s = planned(cfg, world, args.cost, late=k)
             total = s["path_length_m"]["total"]
             base = base or total
             worst = min(worst, 100 * s["coverage_ratio"])

@@ -65,6 +65,15 @@ def config_for(cfg_path: Path | None, map_path: Path | None):
     return replace(base, scenario=replace(sc, map=replace(sc.map, file=str(map_path), dock=None)))
 
 
+def scenarios(only: str = ""):
+    """(name, config, map) of each scenario whose name contains ``only``."""
+    for name, cfg_path, map_path in SCENARIOS:
+        if only in name:
+            cfg = config_for(cfg_path, map_path)
+            sc = cfg.scenario
+            yield name, cfg, load_map(sc.map.file, sc.map.dock, sc.map.cell_m)
+
+
 def flown(cfg, world, seed: int, keep: Path | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Outputs.create(keep or tmp, fresh=True)
@@ -83,7 +92,7 @@ def _length(cells: list[tuple[int, int]]) -> float:
     return sum(math.dist(a, b) for a, b in zip(cells, cells[1:]))
 
 
-def planned(cfg, world, cost: float = 1.0) -> dict:
+def planned(cfg, world, cost: float = 1.0, late: int = 0) -> dict:
     """The planner alone, with the agent's reserve; ``cost`` scales what a metre costs.
 
     At ``cost`` = 1 it is the plan by the scenario's model. A vehicle's metre costs what its
@@ -94,8 +103,8 @@ def planned(cfg, world, cost: float = 1.0) -> dict:
     sc = cfg.scenario
     energy = flight_energy(cfg)  # the agent keeps a reserve: the plan it is held to keeps it too
     energy = replace(energy, coverage_per_m=energy.coverage_per_m * cost, travel_per_m=energy.travel_per_m * cost)
-    return summary_dict(world, energy, run(world, energy, sc.sensor.range_m, sc.sensor.beams, sc.planner.strategy),
-                        sc.planner.strategy)
+    return summary_dict(world, energy, run(world, energy, sc.sensor.range_m, sc.sensor.beams, sc.planner.strategy,
+                                           late=late), sc.planner.strategy)
 
 
 def learned_cost(summary: dict) -> float:
@@ -115,12 +124,7 @@ def main() -> None:
     print(f"{'scenario':18s}{'cells':>6s}{'cov %':>7s}{'flown m':>9s}{'plan m':>8s}{'ratio':>7s}{'trips':>6s}"
           f"{'plan':>5s}{'cost':>6s}{'@cost m':>8s}{'ratio':>6s}{'trips':>6s}{'steps m':>8s}{'track/steps':>12s}"
           f"{'holds':>6s}{'/trip':>6s}{'uploads':>8s}{'coll':>5s}{'flat':>5s}{'min %':>6s}{'wall s':>8s}")
-    for name, cfg_path, map_path in SCENARIOS:
-        if args.only not in name:
-            continue
-        cfg = config_for(cfg_path, map_path)
-        sc = cfg.scenario
-        world = load_map(sc.map.file, sc.map.dock, sc.map.cell_m)
+    for name, cfg, world in scenarios(args.only):
         plan = planned(cfg, world)
         for seed in range(args.seeds):
             keep = Path(args.keep) / f"{name.replace(' ', '-')}-{seed + 1}" if args.keep else None
