@@ -12,8 +12,8 @@ its battery in the flown run ("@cost": the model's costs times that ratio), whic
 agent really flies (it plans with the battery's figure).
 
 Where a flown mission is longer than its plan, two columns say which part of the agent it comes
-from: "steps m" is the path of the cells the agent committed to, one after another (its
-``step`` events), so "track/steps" is what flying them cost over their straight lines
+from: "steps m" is the path of the cells the agent committed to, one after another
+(``committed_path_m`` in ``summary.json``), so "track/steps" is what flying them cost over their straight lines
 (execution: overshoot, holds, rejoins) and "steps" over "@cost m" is what its decisions cost over
 the planner's own (sensing between cells and with noise, planning ahead of the vehicle, the
 energy it believed it had). flown / @cost = track/steps x steps/@cost.
@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import tempfile
 import time
 from dataclasses import replace
@@ -80,16 +79,10 @@ def flown(cfg, world, seed: int, keep: Path | None = None) -> dict:
         t0 = time.perf_counter()
         summary = lockstep.run(simulate(cfg, world, out, None, emulator_options={"faults": noise(seed)}))
         summary["wall_s"] = time.perf_counter() - t0
-        events = list(read_events(out.events))
-        kinds = [e["event"] for e in events]
+        kinds = [e["event"] for e in read_events(out.events)]
         summary["holds"] = kinds.count("hold")
         summary["docked"] = kinds.count("docked")
-        summary["steps_m"] = world.cell_m * _length([tuple(e["cell"]) for e in events if e["event"] == "step"])
     return summary
-
-
-def _length(cells: list[tuple[int, int]]) -> float:
-    return sum(math.dist(a, b) for a, b in zip(cells, cells[1:]))
 
 
 def planned(cfg, world, cost: float = 1.0, late: int = 0) -> dict:
@@ -137,7 +130,7 @@ def main() -> None:
                    "ratio": path / plan_path, "trips": s["trips"], "plan_trips": plan["trips"],
                    "learned_cost": cost, "plan_at_cost_m": at_cost["path_length_m"]["total"],
                    "ratio_at_cost": path / at_cost["path_length_m"]["total"], "plan_at_cost_trips": at_cost["trips"],
-                   "steps_m": s["steps_m"], "track_over_steps": path / s["steps_m"],
+                   "steps_m": s["committed_path_m"], "track_over_steps": path / s["committed_path_m"],
                    "holds": s["holds"], "holds_per_trip": s["holds"] / max(s["trips"], 1), "uploads": s["uploads"],
                    "collisions": s["collisions"], "ran_flat": s["ran_flat"], "true_min_pct": s["true_min_battery_pct"],
                    "wall_s": s["wall_s"], "sim_time_s": s["sim_time_s"]}

@@ -232,6 +232,7 @@ class Legs:
         prev = self.flown[-1].cell
         metres = math.dist(prev, step.cell) * self.frame.cell_m
         self.stats.energy_model_used += self.planner.config.energy.cost(metres, step.segment)
+        self.stats.committed_m += metres
         self.stats.steps += 1
         self.flown.append(step)
         self.events.emit("step", cell=list(step.cell), segment=step.segment, covers=step.covers,

@@ -70,6 +70,7 @@ class RunStats:
     wall_s: float = 0.0
     coverage_m: float = 0.0
     travel_m: float = 0.0
+    committed_m: float = 0.0  # straight lines between the cells committed to (the track is the two above)
     energy_model_used: float = 0.0     # model units, from the steps flown
     energy_measured_used: float = 0.0  # model units, from the battery's drops
     min_battery_pct: float | None = None

@@ -214,6 +214,8 @@ def summarise(agent: Agent, stats: RunStats, world: GridMap, extra: dict | None 
         "trips": planner.trips,
         "path_length_m": {"coverage": round(stats.coverage_m, 3), "travel": round(stats.travel_m, 3),
                           "total": round(stats.coverage_m + stats.travel_m, 3)},
+        # the plan as flown: the cells committed to, straight lines between them (the track is above)
+        "committed_path_m": round(stats.committed_m, 3),
         "energy_used_model": round(stats.energy_model_used, 3),
         "energy_used_measured": round(stats.energy_measured_used, 3),
         "cost_ratio": round(agent.energy.cost_ratio(), 4),  # a metre by the battery / by the model, over all trips

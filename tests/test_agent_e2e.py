@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import os
 import signal
 import subprocess
@@ -33,6 +34,17 @@ def test_covers_everything_safely_and_ends_disarmed_on_the_dock(flown):
     assert summary["min_battery_pct"] > 0
     assert summary["final_cell"] == summary["dock"]
     assert summary["armed_at_end"] is False
+
+
+def test_the_plan_as_flown_is_reported_beside_the_track(flown):
+    """summary.json gives the path of the committed cells (its step events, one after another)
+    beside the track's: the track flies through each cell it was sent to, so it is not shorter
+    by more than corner cutting, and not longer than overshoot and holds make it."""
+    summary, out = flown
+    cells = [tuple(e["cell"]) for e in read_events(out.events) if e["event"] == "step"]
+    committed = sum(math.dist(a, b) for a, b in zip(cells, cells[1:]))  # 1 m cells
+    assert summary["committed_path_m"] == pytest.approx(committed, abs=1e-2)
+    assert 0.95 * committed <= summary["path_length_m"]["total"] <= 1.3 * committed
 
 
 def test_tlog_reads_back_with_telemetry_rates_and_every_transfer(flown):
