@@ -60,7 +60,8 @@ class AgentOptions:
 class RunStats:
     uploads: int = 0
     replans: int = 0
-    retreats: int = 0
+    retreats: int = 0          # plans that turned home: for energy, or with nothing known left to cover
+    retreats_covered: int = 0  # of which the second kind
     advances: int = 0
     steps: int = 0
     tail_entries: int = 0

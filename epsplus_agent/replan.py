@@ -37,6 +37,7 @@ class Replanner:
         self._set_energy = set_energy
         self._held: HoldPoint | None = None  # the vehicle waits there for the next mission
         self._plan_ms = 0.0
+        self._retreat_reason: str | None = None  # why the last plan turned home (energy, covered), if it did
 
     planner = property(lambda self: self.legs.planner)
     telemetry = property(lambda self: self.senses.telemetry)
@@ -156,22 +157,29 @@ class Replanner:
         self.stats.replans += 1
         kinds = {s.segment for s in leg}
         turn = next((i for i, s in enumerate(leg) if s.segment == "retreat"), None)
-        if turn is not None and not any(s.segment == "retreat" for s in old):
-            # planned ahead, often a whole leg before the vehicle gets there: say where it turns
-            # home, why and with what, not only where the vehicle is now (on the dock, at the start)
-            self.stats.retreats += 1
-            before = leg[turn - 1] if turn else None
-            energy = states[turn].retreat_why != "covered"
-            self.events.emit("retreat", at=list(self.planner.position), turns_at=list(before.cell if before else
-                                                                               self.planner.position),
-                             steps_ahead=turn, energy_left=before.energy_left if before else self.planner.energy_left,
-                             energy_now=self.planner.energy_left, battery_pct=self.senses.battery_pct(),
-                             reason="energy" if energy else "covered",
-                             why="energy left there would not cover the next waypoint and the way home" if energy
-                             else "nothing known is left to cover: home, unless the sonar shows more on the way")
+        reason = None if turn is None else "covered" if states[turn].retreat_why == "covered" else "energy"
+        if turn is not None and (not any(s.segment == "retreat" for s in old) or reason != self._retreat_reason):
+            self._log_retreat(leg, turn, reason)
+        self._retreat_reason = reason
         self.events.emit("plan", steps=[list(s.cell) for s in leg], segments=sorted(kinds),
                          energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg",
                          plan_ms=round(self._plan_ms, 1))
+
+    def _log_retreat(self, leg: list[Step], turn: int, reason: str) -> None:
+        """A way home, planned ahead (often a whole leg before the vehicle gets there): where it
+        turns home, why and with what, not only where the vehicle is now (on the dock, at the
+        start). Logged again if its reason changes: a way home planned because nothing was known
+        to cover is the one taken for energy once the sonar has shown more."""
+        before = leg[turn - 1] if turn else None
+        energy = reason == "energy"
+        self.stats.retreats += 1
+        self.stats.retreats_covered += not energy
+        self.events.emit("retreat", at=list(self.planner.position),
+                         turns_at=list(before.cell if before else self.planner.position), steps_ahead=turn,
+                         energy_left=before.energy_left if before else self.planner.energy_left,
+                         energy_now=self.planner.energy_left, battery_pct=self.senses.battery_pct(), reason=reason,
+                         why="energy left there would not cover the next waypoint and the way home" if energy
+                         else "nothing known is left to cover: home, unless the sonar shows more on the way")
 
     async def _upload(self, leg: list[Step], end_state: EpsilonStarPlus, join) -> None:
         """Upload leg + fail-safe tail, and make the vehicle fly it (see Execution.leg_mission).

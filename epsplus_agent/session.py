@@ -226,6 +226,7 @@ def summarise(agent: Agent, stats: RunStats, world: GridMap, extra: dict | None 
         "uploads": stats.uploads,
         "replans": stats.replans,
         "retreats": stats.retreats,
+        "retreat_reasons": {"energy": stats.retreats - stats.retreats_covered, "covered": stats.retreats_covered},
         "steps": stats.steps,
         "tail_entries": stats.tail_entries,
         "recoveries": stats.recoveries,
