@@ -173,7 +173,7 @@ class Replanner:
         before = leg[turn - 1] if turn else None
         energy = reason == "energy"
         self.stats.retreats += 1
-        self.stats.retreats_covered += not energy
+        self.stats.retreats_covered += int(not energy)
         self.events.emit("retreat", at=list(self.planner.position),
                          turns_at=list(before.cell if before else self.planner.position), steps_ahead=turn,
                          energy_left=before.energy_left if before else self.planner.energy_left,

@@ -105,6 +105,20 @@ def _events(run: Path, kind: str) -> int:
         return 0
 
 
+def _realtime_vehicle(world, e0: float, speedup: float):
+    """The emulator in a child process at ``speedup`` against the wall clock, for an agent ``run``
+    (real time) to fly: its mission-protocol timers on the wall clock too, as `simulate --speedup`
+    sets them (on simulated seconds a loaded machine's slow agent had its uploads cancelled).
+    Returns the process and its endpoint."""
+    from sim import BatteryConfig, EmulatorConfig
+    from sim.mission_server import MissionServerConfig
+    from sim.process import EmulatorProcess
+
+    emu = EmulatorProcess(EmulatorConfig(world=world, speedup=speedup, mission=MissionServerConfig(wall_clock_timers=True),
+                                         battery=BatteryConfig.for_planner_units(e0, charge_w=400.0)))
+    return emu, emu.start(["tcp:127.0.0.1:0"])[0]
+
+
 def _cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "epsplus_agent.cli", *args], capture_output=True, text=True,
                           timeout=timeout)
@@ -122,20 +136,11 @@ def _holding(run: Path) -> bool:
 def test_killed_agent_leaves_a_mission_that_brings_the_vehicle_home(tmp_path, moment):
     """SIGKILL the agent mid-leg, or the moment it has sent the vehicle to a hold point: the
     fail-safe tail (after the hold point's wait) flies the vehicle to the dock by itself."""
-    from sim import BatteryConfig, EmulatorConfig
-    from sim.mission_server import MissionServerConfig
-    from sim.process import EmulatorProcess
-
     # joins off (no mission may be padded past item 2): every re-plan in flight first puts the
     # vehicle on a hold point, which a re-plan that joins at the loaded waypoint seldom needs now
     mp, cfg = scenario(tmp_path, e0=E0, extra="[agent]\nmax_padding = 2\n" if moment == "hold" else "")
     world = load_map(mp)
-    # the agent runs on the wall clock (`run`), so the vehicle's mission-protocol timers do too, as
-    # `simulate --speedup` sets them: on simulated seconds at 20x, a loaded machine's slow agent
-    # had its uploads cancelled
-    emu = EmulatorProcess(EmulatorConfig(world=world, speedup=20.0, mission=MissionServerConfig(wall_clock_timers=True),
-                                         battery=BatteryConfig.for_planner_units(E0, charge_w=400.0)))
-    endpoint = emu.start(["tcp:127.0.0.1:0"])[0]
+    emu, endpoint = _realtime_vehicle(world, E0, 20.0)
     agent = subprocess.Popen([sys.executable, "-m", "epsplus_agent.cli", "run", "--connect", endpoint,
                               "--config", str(cfg), "--out", str(tmp_path / "run"), "--quiet"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -266,10 +271,6 @@ def test_agent_killed_at_ten_random_moments_resumes_from_its_state_file(tmp_path
     """SIGKILL, restart with the same state file, ten times: full coverage, nothing re-covered twice."""
     import random
 
-    from sim import BatteryConfig, EmulatorConfig
-    from sim.mission_server import MissionServerConfig
-    from sim.process import EmulatorProcess
-
     # A restart costs the vehicle ~1.5 s of wall time hovering (more on a loaded machine): keep the
     # speed-up modest so ten of them cost tens of simulated seconds, as they would a real vehicle.
     # A killed agent leaves the vehicle flying its mission (a hold point waits, then flies on), and
@@ -279,9 +280,7 @@ def test_agent_killed_at_ten_random_moments_resumes_from_its_state_file(tmp_path
     e0 = 200.0
     mp, cfg = scenario(tmp_path, e0=e0, text=KILL_MAP)
     world = load_map(mp)
-    emu = EmulatorProcess(EmulatorConfig(world=world, speedup=15.0, mission=MissionServerConfig(wall_clock_timers=True),
-                                         battery=BatteryConfig.for_planner_units(e0, charge_w=400.0)))
-    endpoint = emu.start(["tcp:127.0.0.1:0"])[0]
+    emu, endpoint = _realtime_vehicle(world, e0, 15.0)
     rng = random.Random(7)
     state, out = tmp_path / "agent.state", tmp_path / "run"
     args = [sys.executable, "-m", "epsplus_agent.cli", "run", "--connect", endpoint, "--config", str(cfg),
