@@ -93,7 +93,8 @@ class _Missions:
 
     A partial write (MISSION_WRITE_PARTIAL_LIST) replaces its items over the mission in force, and
     a read-back may start at any item (the agent reads back only what it wrote): both leave the
-    items before their first one as they were.
+    items before their first one as they were. A read-back that stops short of the last item
+    (the one after a partial write) changes nothing: the write's own ACK already did.
     """
 
     active: dict[int, object] = field(default_factory=dict)

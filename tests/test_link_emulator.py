@@ -86,3 +86,53 @@ def test_an_upload_over_a_serial_link_takes_a_round_trip_an_item_not_a_physics_s
 
     took = lockstep.run(main())
     assert took < 120 * 0.015, f"60 items up and back took {took:.3f} simulated s"
+
+
+def test_a_write_in_place_is_read_back_over_the_items_written_only_yet_a_changed_one_is_caught():
+    """A partial write replaces items first..last and leaves the rest: the read-back asks for the
+    count and those items (the ones after were read back when they were written), and still
+    refuses to believe a vehicle that stored something else among them."""
+    from dataclasses import replace
+
+    from epsplus_agent import lockstep
+    from epsplus_agent.link import MissionError
+
+    async def main() -> tuple[list[int], str]:
+        cfg = sim.EmulatorConfig(world=map_from_text(MAP, dock=(1, 0)), speedup=1.0, boot=sim.BootConfig.instant())
+        emu = sim.Emulator(cfg)
+        [endpoint] = await emu.start(["tcp:127.0.0.1:0"])
+        conn = await MavConnection.open(endpoint)
+        asked: list[int] = []
+        send = conn.send
+
+        def recording(msg) -> None:
+            if msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                asked.append(msg.seq)
+            send(msg)
+        try:
+            await conn.wait_heartbeat(5)
+            client = MissionClient(conn)
+            items = waypoints(cfg.home_lat, cfg.home_lon, 12)
+            await client.upload(items)
+            moved = [replace(it, y=it.y + 500) if 4 <= it.seq <= 6 else it for it in items]
+            conn.send = recording
+            await client.upload(moved, verify_from=4, write=(4, 6))
+            assert [(it.x, it.y) for it in emu.store.items()] == [(it.x, it.y) for it in moved[1:]]
+            first_read_back = list(asked)
+
+            async def tamper() -> None:  # the vehicle acknowledges, then holds item 5 elsewhere
+                emu.store._cmds[5] = replace(emu.store._cmds[5], x=emu.store._cmds[5].x + 1000)
+            again = [replace(it, y=it.y + 500) if 4 <= it.seq <= 6 else it for it in moved]
+            try:
+                await MissionClient(conn, timing=client.timing).upload(again, tamper, verify_from=4, write=(4, 6))
+                why = "believed"
+            except MissionError as exc:
+                why = str(exc)
+            return first_read_back, why
+        finally:
+            await conn.close()
+            await emu.stop()
+
+    asked, why = lockstep.run(main())
+    assert asked == [4, 5, 6]
+    assert "read-back differs: item 5: position" in why

@@ -108,7 +108,10 @@ class MissionClient:
         over the mission the vehicle holds (``items`` is the whole mission it holds afterwards).
         ArduPilot replaces those items in place and appends at most one (``last`` may be its
         item count); it refuses more ("Flight plan update rejected", MAV_MISSION_ERROR), so the
-        caller must know what the vehicle holds.
+        caller must know what the vehicle holds. The read-back then checks the count and the
+        items from ``verify_from`` to ``last``: the items after them were read back when they
+        were written, and a write in place leaves them be. (Reading them again was over half
+        of every read-back, a sixth of all the frames on the link in a paper mission.)
         """
         items = list(items)
         self._check_numbering(items)
@@ -122,7 +125,7 @@ class MissionClient:
                 if on_accepted is not None:
                     await on_accepted()
                 if self.verify:
-                    why = await self._read_back_difference(items, verify_from)
+                    why = await self._read_back_difference(items, verify_from, end)
                     if why:
                         self.stats.verify_mismatches += 1
                         raise _TransferFailed(f"read-back differs: {why}")
@@ -266,24 +269,25 @@ class MissionClient:
 
     # ---- download
 
-    async def _read_back_difference(self, items: list[MissionItem], first: int) -> str | None:
-        """Why the mission on the vehicle is not ``items`` (count, and items from ``first`` on)."""
-        count, got = await self._download_once(first)
+    async def _read_back_difference(self, items: list[MissionItem], first: int, last: int) -> str | None:
+        """Why the mission on the vehicle is not ``items`` (its count, and items first..last)."""
+        count, got = await self._download_once(first, last)
         if count != len(items):
             return f"vehicle holds {count} items, {len(items)} were sent"
-        return mission_difference(items[first:], got, home_item=self.home_item, normalise=self.normalise)
+        return mission_difference(items[first:last + 1], got, home_item=self.home_item, normalise=self.normalise)
 
-    async def _download_once(self, first: int = 0) -> tuple[int, list[MissionItem]]:
-        """The vehicle's item count, and its items from ``first`` on (ArduPilot serves any item
-        asked for once the count is out)."""
+    async def _download_once(self, first: int = 0, last: int | None = None) -> tuple[int, list[MissionItem]]:
+        """The vehicle's item count, and its items first..last (default: to its end; ArduPilot
+        serves any item asked for once the count is out)."""
         with self.conn.subscription(("MISSION_COUNT", "MISSION_ACK") + ITEM_TYPES) as queue:
             count = await self._request_count(queue)
             first = min(first, count)
+            end = count if last is None else min(last + 1, count)
             items: list[MissionItem] = []
             misses = 0
-            if count > first:
+            if end > first:
                 self._request_item(first)
-            while first + len(items) < count:
+            while first + len(items) < end:
                 nxt = first + len(items)
                 msg = await next_message(queue, clock.now() + self.timing.item_timeout)
                 if msg is None:
@@ -313,7 +317,7 @@ class MissionClient:
                     self._use_int_requests = False  # it answers in the legacy form: ask that way too
                 items.append(MissionItem.from_msg(msg))
                 misses = 0
-                if first + len(items) < count:
+                if first + len(items) < end:
                     self._request_item(first + len(items))
             self.conn.send(self.conn.mav.mission_ack_encode(*self._target(), mavlink.MAV_MISSION_ACCEPTED,
                                                             self.mission_type))
