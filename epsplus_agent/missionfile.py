@@ -2,8 +2,10 @@
 
 Why both: ``.plan`` opens in QGroundControl; ``QGC WPL 110`` is what Mission Planner, MAVProxy and
 pymavlink's ``mavwp.MAVWPLoader`` read. Every mission the agent uploads is saved so an operator
-can see exactly what the vehicle was told. Files are written atomically (temporary file, fsync,
-rename): a crash leaves the old file or the new one, never half of one.
+can see exactly what the vehicle was told. Files are written atomically (temporary file,
+rename): a crash leaves the old file or the new one, never half of one. Only a file that
+replaces one worth keeping (the state file) is also fsynced: the archive writes a new file at
+every upload, and at 4 ms an fsync on a slow disk that was a tenth of a simulated mission's time.
 """
 
 from __future__ import annotations
@@ -29,19 +31,23 @@ class MissionFileError(UserError):
     """A mission file that cannot be read or written."""
 
 
-def write_atomic(path: str | os.PathLike, text: str) -> None:
-    """Replace ``path`` with ``text`` so that a crash never leaves a partial file."""
+def write_atomic(path: str | os.PathLike, text: str, *, durable: bool = True) -> None:
+    """Replace ``path`` with ``text`` so that a crash never leaves a partial file; ``durable``
+    also waits until file and rename are on the disk (survives a power cut, costs milliseconds)."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
         raise MissionFileError(f"cannot write {path}: {exc.strerror}") from None
+    if not durable:
+        return
     dir_fd = os.open(path.parent, os.O_RDONLY)
     try:
         os.fsync(dir_fd)
@@ -74,8 +80,8 @@ def _num(value: float) -> str:
     return "nan" if math.isnan(value) else repr(float(value))
 
 
-def save_wpl(path: str | os.PathLike, items: Sequence[MissionItem]) -> None:
-    write_atomic(path, wpl_text(items))
+def save_wpl(path: str | os.PathLike, items: Sequence[MissionItem], *, durable: bool = True) -> None:
+    write_atomic(path, wpl_text(items), durable=durable)
 
 
 def load_wpl(path: str | os.PathLike) -> list[MissionItem]:
@@ -149,8 +155,12 @@ def _plan_item(item: MissionItem) -> dict:
     }
 
 
-def save_plan(path: str | os.PathLike, items: Sequence[MissionItem], **options) -> None:
-    write_atomic(path, json.dumps(plan_dict(items, **options), indent=2) + "\n")
+def save_plan(path: str | os.PathLike, items: Sequence[MissionItem], *, durable: bool = True,
+              compact: bool = False, **options) -> None:
+    """``compact``: one line, written by json's C encoder (indenting is its pure-Python one, ten
+    times slower: 2 s of a 30 s simulated mission that archives every upload)."""
+    text = json.dumps(plan_dict(items, **options), indent=None if compact else 2)
+    write_atomic(path, text + "\n", durable=durable)
 
 
 def load_plan(path: str | os.PathLike, *, home_item: bool = True) -> list[MissionItem]:

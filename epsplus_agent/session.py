@@ -178,7 +178,10 @@ async def fly(cfg: Config, conn_str: str, out: Outputs, world: GridMap, *, virtu
 
 
 class MissionArchive:
-    """Saves every uploaded mission as QGC .plan and QGC WPL 110 files, numbered in order."""
+    """Saves every uploaded mission as QGC .plan and QGC WPL 110 files, numbered in order.
+
+    A record, not a resume point: written atomically, not fsynced, the .plan on one line (a
+    mission is archived at every upload, hundreds a mission)."""
 
     def __init__(self, folder: Path) -> None:
         self.folder = folder
@@ -189,8 +192,8 @@ class MissionArchive:
 
         self.count += 1
         stem = self.folder / f"{self.count:04d}"
-        save_plan(stem.with_suffix(".plan"), mission.items)
-        save_wpl(stem.with_suffix(".waypoints"), mission.items)
+        save_plan(stem.with_suffix(".plan"), mission.items, durable=False, compact=True)
+        save_wpl(stem.with_suffix(".waypoints"), mission.items, durable=False)
 
 
 def summarise(agent: Agent, stats: RunStats, world: GridMap, extra: dict | None = None) -> dict:

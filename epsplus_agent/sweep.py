@@ -74,8 +74,12 @@ def _blocked_at(blocked: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.n
 def cast_rays(blocked: np.ndarray, origin: tuple[float, float], bearings, max_range: float) -> np.ndarray:
     """Distances (grid units) to the first blocked cell along each bearing (max_range if none).
 
-    Outside the array counts as blocked, as in :func:`geometry.cast_ray`.
+    Outside the array counts as blocked, as in :func:`geometry.cast_ray`. In open water (no
+    blocked cell and no map edge within reach) every ray is ``max_range``, exactly: a ray only
+    enters cells within ``max_range`` of the origin, so the window round it settles the sweep.
     """
+    if _open_water(blocked, origin, max_range):
+        return np.full(len(bearings), float(max_range))
     t0, _t1, rows, cols, valid = _pieces(origin, bearings, max_range)
     hit = valid & _blocked_at(blocked, rows, cols)
     first = np.where(hit.any(axis=1), np.argmax(hit, axis=1), -1)
@@ -83,6 +87,14 @@ def cast_rays(blocked: np.ndarray, origin: tuple[float, float], bearings, max_ra
     got = first >= 0
     dist[got] = t0[got, first[got]] * max_range
     return dist
+
+
+def _open_water(blocked: np.ndarray, origin: tuple[float, float], reach: float) -> bool:
+    """No blocked cell and no edge in the square of cells within ``reach`` of ``origin``."""
+    x, y = origin
+    c0, c1, r0, r1 = (int(np.floor(v)) for v in (x - reach, x + reach, y - reach, y + reach))
+    h, w = blocked.shape
+    return r0 >= 0 and c0 >= 0 and r1 < h and c1 < w and not blocked[r0:r1 + 1, c0:c1 + 1].any()
 
 
 @dataclass(frozen=True)

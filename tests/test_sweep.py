@@ -8,13 +8,15 @@ from epsplus_agent.sweep import cast_rays, sweep_cells
 BEARINGS = [5.0 * k for k in range(72)]
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.floats(0.05, 0.95), st.floats(0.05, 0.95), st.floats(0.5, 7.0))
-def test_cast_rays_matches_cast_ray(seed, fx, fy, max_range):
+@settings(max_examples=120, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.05, 15.95), st.floats(0.05, 15.95), st.floats(0.5, 7.0),
+       st.sampled_from([0.0, 0.01, 0.3]))
+def test_cast_rays_matches_cast_ray(seed, x, y, max_range, density):
+    """Anywhere on the map, open water (nothing in reach: the shortcut) or not, and the edge."""
     rng = np.random.default_rng(seed)
-    g = rng.random((16, 16)) < 0.3
-    origin = (8 + fx, 8 + fy)
-    g[8, 8] = False
+    g = rng.random((16, 16)) < density
+    origin = (x, y)
+    g[int(y), int(x)] = False
     got = cast_rays(g, origin, BEARINGS, max_range)
     want = [cast_ray(g, origin, b, max_range) for b in BEARINGS]
     assert np.allclose(got, want, atol=1e-9)
