@@ -9,12 +9,14 @@ BEARINGS = [5.0 * k for k in range(72)]
 
 
 @settings(max_examples=120, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.floats(0.05, 15.95), st.floats(0.05, 15.95), st.floats(0.5, 7.0),
-       st.sampled_from([0.0, 0.01, 0.3]))
-def test_cast_rays_matches_cast_ray(seed, x, y, max_range, density):
-    """Anywhere on the map, open water (nothing in reach: the shortcut) or not, and the edge."""
+@given(st.integers(0, 2**31 - 1), st.integers(0, 15), st.integers(0, 15), st.floats(0.05, 0.95),
+       st.floats(0.05, 0.95), st.floats(0.5, 7.0), st.sampled_from([0.0, 0.01, 0.3]))
+def test_cast_rays_matches_cast_ray(seed, c, r, fx, fy, max_range, density):
+    """Anywhere on the map, open water (nothing in reach: the shortcut) or not, and the edge;
+    off the grid lines (a ray along one from a corner has no one cell to be in)."""
     rng = np.random.default_rng(seed)
     g = rng.random((16, 16)) < density
+    x, y = c + fx, r + fy
     origin = (x, y)
     g[int(y), int(x)] = False
     got = cast_rays(g, origin, BEARINGS, max_range)
