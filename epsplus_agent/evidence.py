@@ -11,13 +11,19 @@ the cells, never entered. Here every sweep's counts add up, cell by cell, and a 
 - free once the beams through it outnumber its echoes more than ``free_ratio`` to one;
 - else still unknown, which the planner treats as blocked: an obstacle seen once is never a
   way through, only not yet a wall.
+
+The counts go into the state file with the planner: a restarted agent that began again from
+none let the few stray echoes of its first sweeps (the vehicle braking as the agent took over)
+wall in a free cell for good, one the mission had seen through many times.
 """
 from __future__ import annotations
 
+import base64
 from collections import Counter
 
 import numpy as np
 
+from .errors import UserError
 from .geometry import Cell
 from .sonar import Observation
 
@@ -43,9 +49,32 @@ class Evidence:
         as_cells = lambda mask: frozenset((int(r), int(c)) for r, c in cells[mask])  # noqa: E731
         return Observation(as_cells(free), as_cells(wall))
 
+    def to_dict(self) -> dict:
+        """The counts, for the state file (float32: they are whole or half numbers)."""
+        return {"shape": list(self.shape), "passes": _pack(self.passes), "blames": _pack(self.blames)}
+
+    def restore(self, saved: dict | None) -> None:
+        """Carry on from a state file's counts; none there (an older file), or for another
+        grid, leaves them as they are."""
+        if not saved or tuple(saved.get("shape", ())) != tuple(self.shape):
+            return
+        try:
+            passes, blames = _unpack(saved["passes"], self.shape), _unpack(saved["blames"], self.shape)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise UserError(f"the state file's sonar evidence is unreadable ({type(exc).__name__}: {exc})") from None
+        self.passes, self.blames = passes, blames
+
     def _add(self, into: np.ndarray, counts: Counter) -> set[Cell]:
         rows, cols = self.shape
         cells = {c for c in counts if 0 <= c[0] < rows and 0 <= c[1] < cols}
         for c in cells:
             into[c] += counts[c]
         return cells
+
+
+def _pack(a: np.ndarray) -> str:
+    return base64.b64encode(a.astype(np.float32).tobytes()).decode("ascii")
+
+
+def _unpack(text: str, shape: tuple[int, int]) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(text), dtype=np.float32).reshape(shape).astype(float)

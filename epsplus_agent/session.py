@@ -148,7 +148,8 @@ async def fly(cfg: Config, conn_str: str, out: Outputs, world: GridMap, *, virtu
         sonar = VirtualSonar(world, cfg.scenario.sensor.range_m, cfg.scenario.sensor.beams) if virtual_sonar else None
         def on_commit(agent: Agent) -> None:
             if state_file is not None:
-                save_state(state_file, agent.planner, {**agent.telemetry.anchor(), "entered": agent.track_cells.cells()})
+                save_state(state_file, agent.planner, {**agent.telemetry.anchor(), "entered": agent.track_cells.cells(),
+                                                       "evidence": agent.senses.evidence.to_dict()})
             if progress:
                 progress(agent)
 
@@ -157,6 +158,7 @@ async def fly(cfg: Config, conn_str: str, out: Outputs, world: GridMap, *, virtu
                       on_progress=on_commit, on_upload=MissionArchive(out.root / "missions"), params=cfg.params)
         agent.telemetry.restore_anchor(anchor)  # a resumed agent must not take "here" for the dock
         agent.track_cells.restore(anchor.get("entered", []))
+        agent.senses.evidence.restore(anchor.get("evidence"))
         closers = [c for c in (a(agent) for a in attach or []) if c is not None]
         try:
             stats = await agent.run()

@@ -60,3 +60,34 @@ def test_a_doorway_swept_again_and_again_stays_open_and_its_posts_are_walls():
     assert (4, 4) in free and (4, 4) not in walls
     assert {(4, 3), (4, 5)} <= walls
     assert not walls - {tuple(c) for c in np.argwhere(blocked)}, "a free cell was called a wall"
+
+
+def test_a_restarted_agent_keeps_the_missions_evidence_through_its_state_file(tmp_path):
+    """Two stray echoes at a restart must not wall in a cell the mission saw through many times:
+    the counts go into the state file and come back with the planner."""
+    from epsplus_agent.planner.epsplus import EpsilonStarPlus, PlannerConfig
+    from epsplus_agent.state import load_state, save_state
+
+    before = Evidence((4, 6))
+    before.add(Counter({(3, 4): 12, (1, 1): 2}), Counter({(1, 1): 0.5}))
+    path = tmp_path / "agent.state"
+    save_state(path, EpsilonStarPlus(PlannerConfig(shape=(4, 6), dock=(3, 0))), {"evidence": before.to_dict()})
+    _, extra = load_state(path)
+    after, fresh = Evidence((4, 6)), Evidence((4, 6))
+    after.restore(extra["evidence"])
+    assert np.array_equal(after.passes, before.passes) and np.array_equal(after.blames, before.blames)
+    strays = Counter({(3, 4): 1.0})
+    assert (3, 4) in fresh.add(Counter(), strays + strays).obstacles      # from nothing: a wall
+    assert (3, 4) not in after.add(Counter(), strays + strays).obstacles  # after the mission's 12 beams: not
+
+
+def test_evidence_from_another_grid_or_an_older_state_file_is_left_out_and_garbage_is_one_line():
+    import pytest
+    from epsplus_agent.errors import UserError
+
+    ev = Evidence((3, 3))
+    ev.restore(None)
+    ev.restore(Evidence((4, 4)).to_dict())
+    assert not ev.passes.any() and ev.passes.shape == (3, 3)
+    with pytest.raises(UserError, match="sonar evidence is unreadable"):
+        ev.restore({"shape": [3, 3], "passes": "bm90IGNvdW50cw==", "blames": ""})
