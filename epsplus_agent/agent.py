@@ -45,6 +45,7 @@ from .mission import Mission, VehicleOptions
 from .options import AgentError, AgentOptions, RunStats
 from .perception import Perception, pose_list
 from .planner.epsplus import EpsilonStarPlus
+from .planner.grid import O, U
 from .sonar import VirtualSonar
 from .startup import Startup
 from .replan import Replanner
@@ -59,8 +60,7 @@ class Agent:
         self.link, self.frame, self.opts, self.vehicle, self.events = link, frame, options, vehicle, events
         self.on_progress = on_progress
         self.stats = RunStats()
-        self.senses = Perception(frame, planner.config.shape, options, self.stats,
-                                 lambda free, obstacles: self.planner.observe(free, obstacles), virtual_sonar)
+        self.senses = Perception(frame, planner.config.shape, options, self.stats, self._observe, virtual_sonar)
         self.gauge = Gauge(energy, self.stats, events)
         self.senses.on_battery = self.gauge.on_reading
         self.legs = Legs(planner, frame, options, self.senses, self.stats, events)
@@ -127,6 +127,19 @@ class Agent:
         elif alive and self._link_down:
             self.events.emit("link_back")
         self._link_down = not alive
+
+    def _observe(self, free: frozenset, obstacles: frozenset) -> bool:
+        """Sonar verdicts to the committed planner. A wall is for good (ε* never opens a cell
+        again), so each new one goes in the event log with the evidence behind it."""
+        states = self.planner.states
+        unknown = [c for c in sorted(obstacles) if states[c] == U]
+        new = self.planner.observe(free, obstacles)
+        walls = [c for c in unknown if states[c] == O]
+        if walls:
+            ev = self.senses.evidence
+            self.events.emit("obstacle", cells=[list(c) for c in walls], pose=pose_list(self.telemetry.pose),
+                             blames=[float(ev.blames[c]) for c in walls], passes=[float(ev.passes[c]) for c in walls])
+        return new
 
     def _after_commit(self) -> None:
         self._set_energy()

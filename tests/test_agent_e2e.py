@@ -37,6 +37,21 @@ def test_covers_everything_safely_and_ends_disarmed_on_the_dock(flown):
     assert summary["armed_at_end"] is False
 
 
+def test_every_wall_the_sonar_made_is_logged_with_its_evidence_and_is_a_real_one(flown, tmp_path):
+    """Walls are for good, so each is an `obstacle` event (cells, pose, echoes, beams through);
+    with a noise-free sonar every one of them is an obstacle of the map."""
+    from epsplus_agent.planner.grid import O
+    from e2e_support import MAP
+
+    summary, out = flown
+    walls = [(tuple(c), b, p) for e in read_events(out.events) if e["event"] == "obstacle"
+             for c, b, p in zip(e["cells"], e["blames"], e["passes"])]
+    world = load_map(scenario(tmp_path, e0=E0, text=MAP)[0])
+    assert walls and all(world.blocked[c] for c, _, _ in walls)
+    assert all(b >= 2.0 and b > p for _, b, p in walls), "each wall's echoes outweigh the beams through it"
+    assert len({c for c, _, _ in walls}) == len(walls), "a wall is logged once"
+
+
 def test_the_plan_as_flown_is_reported_beside_the_track(flown):
     """summary.json gives the path of the committed cells (its step events, one after another)
     beside the track's: the track flies through each cell it was sent to, so it is not shorter
