@@ -19,7 +19,7 @@ from epsplus_agent.events import read_events
 from epsplus_agent.session import Outputs
 from epsplus_agent.world import load_map
 
-from e2e_support import E0, run_small_mission as run_simulation, scenario
+from e2e_support import E0, KILL_MAP, run_small_mission as run_simulation, scenario
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
@@ -266,20 +266,6 @@ def test_virtual_sonar_meets_the_map_obstacles_on_an_empty_vehicle(tmp_path):
     flown = {open_water.frame.local_to_cell(n, e) for _t, n, e in truth.path}
     assert not any(virtual.blocked[c] for c in flown), "the vehicle never entered a virtual obstacle"
     assert truth.cell == virtual.dock
-
-
-KILL_MAP = """\
-................
-................
-...##......#....
-...##......#....
-........#.......
-........#...##..
-................
-.....##.........
-.....##.........
-................
-"""
 
 
 def test_agent_killed_at_ten_random_moments_resumes_from_its_state_file(tmp_path):
