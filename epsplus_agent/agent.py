@@ -132,9 +132,9 @@ class Agent:
         """Sonar verdicts to the committed planner. A wall is for good (ε* never opens a cell
         again), so each new one goes in the event log with the evidence behind it."""
         states = self.planner.states
-        unknown = [c for c in sorted(obstacles) if states[c] == U]
+        unknown = [c for c in obstacles if states[c] == U]
         new = self.planner.observe(free, obstacles)
-        walls = [c for c in unknown if states[c] == O]
+        walls = sorted(c for c in unknown if states[c] == O)
         if walls:
             ev = self.senses.evidence
             self.events.emit("obstacle", cells=[list(c) for c in walls], pose=pose_list(self.telemetry.pose),

@@ -12,19 +12,18 @@ the cells, never entered. Here every sweep's counts add up, cell by cell, and a 
 - else still unknown, which the planner treats as blocked: an obstacle seen once is never a
   way through, only not yet a wall.
 
-The counts go into the state file with the planner: a restarted agent that began again from
-none let the few stray echoes of its first sweeps (the vehicle braking as the agent took over)
-wall in a free cell for good, one the mission had seen through many times.
+The counts go into the state file with the planner, so that a restarted agent judges its first
+sweeps against the whole mission's, as an uninterrupted one would, not against none.
 """
 from __future__ import annotations
 
-import base64
 from collections import Counter
 
 import numpy as np
 
 from .errors import UserError
 from .geometry import Cell
+from .planner.state import pack, unpack
 from .sonar import Observation
 
 
@@ -51,7 +50,8 @@ class Evidence:
 
     def to_dict(self) -> dict:
         """The counts, for the state file (float32: they are whole or half numbers)."""
-        return {"shape": list(self.shape), "passes": _pack(self.passes), "blames": _pack(self.blames)}
+        return {"shape": list(self.shape), "passes": pack(self.passes.astype(np.float32)),
+                "blames": pack(self.blames.astype(np.float32))}
 
     def restore(self, saved: dict | None) -> None:
         """Carry on from a state file's counts; none there (an older file), or for another
@@ -59,7 +59,7 @@ class Evidence:
         if not saved or tuple(saved.get("shape", ())) != tuple(self.shape):
             return
         try:
-            passes, blames = _unpack(saved["passes"], self.shape), _unpack(saved["blames"], self.shape)
+            passes, blames = (unpack(saved[k], self.shape, np.float32).astype(float) for k in ("passes", "blames"))
         except (KeyError, TypeError, ValueError) as exc:
             raise UserError(f"the state file's sonar evidence is unreadable ({type(exc).__name__}: {exc})") from None
         self.passes, self.blames = passes, blames
@@ -71,10 +71,3 @@ class Evidence:
             into[c] += counts[c]
         return cells
 
-
-def _pack(a: np.ndarray) -> str:
-    return base64.b64encode(a.astype(np.float32).tobytes()).decode("ascii")
-
-
-def _unpack(text: str, shape: tuple[int, int]) -> np.ndarray:
-    return np.frombuffer(base64.b64decode(text), dtype=np.float32).reshape(shape).astype(float)

@@ -2,8 +2,8 @@
 
 Written after every committed step: the planner (grid of explored and obstacle cells, energy,
 trip count, where it is in its trip), and beside it the dock's position, the cells the track
-entered and the sonar's evidence (:mod:`evidence`), as JSON. Writes are atomic (temporary file, fsync,
-rename), so a crash mid-write leaves the last good file; the one before it is kept as
+entered and the sonar's evidence (:mod:`evidence`), as JSON. Writes are atomic (temporary file,
+fsync, rename), so a crash mid-write leaves the last good file; the one before it is kept as
 ``FILE.prev``. A file that cannot be read is a one-line error that names it, and nothing is
 overwritten: the operator decides.
 """

@@ -8,6 +8,7 @@ as one row of an array, so a sweep costs about a tenth of that. The rules are ex
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,7 +93,7 @@ def cast_rays(blocked: np.ndarray, origin: tuple[float, float], bearings, max_ra
 def _open_water(blocked: np.ndarray, origin: tuple[float, float], reach: float) -> bool:
     """No blocked cell and no edge in the square of cells within ``reach`` of ``origin``."""
     x, y = origin
-    c0, c1, r0, r1 = (int(np.floor(v)) for v in (x - reach, x + reach, y - reach, y + reach))
+    c0, c1, r0, r1 = (math.floor(v) for v in (x - reach, x + reach, y - reach, y + reach))
     h, w = blocked.shape
     return r0 >= 0 and c0 >= 0 and r1 < h and c1 < w and not blocked[r0:r1 + 1, c0:c1 + 1].any()
 

@@ -41,7 +41,7 @@ class SavedState:
         """Everything needed to carry on after a crash, as plain JSON types."""
         d = {"config": self.config.to_dict(), "position": list(self.position), "heading": list(self.heading)}
         d.update({k: getattr(self, k) for k in self._SCALARS})
-        d["arrays"] = {k: _pack(getattr(self.grid, k)) for k in self._ARRAYS}
+        d["arrays"] = {k: pack(getattr(self.grid, k)) for k in self._ARRAYS}
         d["plan"] = [list(c) for c in self.plan]
         d["goal"] = list(self.goal) if self.goal is not None else None
         d["retreat_from"] = list(self.retreat_from) if self.retreat_from is not None else None
@@ -57,7 +57,7 @@ class SavedState:
     def from_dict(cls, d: dict) -> "EpsilonStarPlus":
         p = cls(PlannerConfig.from_dict(d["config"]))
         for k in cls._ARRAYS:
-            getattr(p.grid, k)[...] = _unpack(d["arrays"][k], p.grid.shape)
+            getattr(p.grid, k)[...] = unpack(d["arrays"][k], p.grid.shape)
         for k in cls._SCALARS:
             setattr(p, k, d[k])
         p.position, p.heading = tuple(d["position"]), tuple(d["heading"])
@@ -80,10 +80,11 @@ class SavedState:
         return p
 
 
-def _pack(a: np.ndarray) -> str:
+def pack(a: np.ndarray) -> str:
+    """A grid-sized array as base64 text, for JSON state files."""
     return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
 
 
-def _unpack(s: str, shape: tuple[int, int]) -> np.ndarray:
-    raw = np.frombuffer(base64.b64decode(s), dtype=np.uint8)
-    return raw.reshape(shape)
+def unpack(s: str, shape: tuple[int, int], dtype=np.uint8) -> np.ndarray:
+    """:func:`pack`'s text back into an array (read-only: it is a view of the decoded bytes)."""
+    return np.frombuffer(base64.b64decode(s), dtype=dtype).reshape(shape)
