@@ -83,8 +83,13 @@ class Legs:
         look-ahead from the state after them, knowing all that has been seen since.
 
         That state's energy is what the committed one has now less the model's cost of the
-        ``k`` steps. None if that would not take it home from there (then the vehicle must be
-        stopped where it is).
+        ``k`` steps, or what the state was planned with if that is less. The state was planned on
+        an older figure and is planned from again on every commit, so in flight this keeps the
+        lowest figure of the trip: a ratchet, and on purpose for now. Without it the retreats set
+        off with what the battery says, and a way home interrupted by GUIDED stops (each a stop,
+        an upload and a start, which the retreat test does not count) docked at 3.7 % (true) on
+        paper scenario 2 seed 10 (docs/architecture.md). None if that would not take it home
+        from there (then the vehicle must be stopped where it is).
         """
         base = self.states[k - 1].copy()
         seen = self.senses.pending
