@@ -2,8 +2,8 @@
 
 On the emulator (and by the paper's cost model) a vehicle's battery drains with time far more
 than with distance: its hotel load is 20 W, its thrusters a few hundredths of a watt at coverage
-speed, and the planner's 1.0 / 0.5 units a metre for coverage / transit are one unit a second at
-either speed. So the cost ratio the agent learns (what a metre cost over what the model says) is
+speed, and the planner's 1.0 / 0.5 units a metre for coverage / transit are the same energy a
+second at either speed (a unit every three seconds at 0.33 and 0.66 m/s). So the cost ratio the agent learns (what a metre cost over what the model says) is
 flight time over the time the metres would take at cruise speed, and any second spent below
 cruise speed is energy the plan never counted. This reads a run's own records (the vehicle's
 reported velocity in ``mission.tlog``, the agent's ``events.jsonl``) and prints, per run:
