@@ -86,8 +86,7 @@ def _inside(windows: list[tuple[float, float]], t: float) -> bool:
     return i >= 0 and windows[i][0] <= t <= windows[i][1]
 
 
-def budget(run: Path) -> Budget:
-    events = list(read_events(run / "events.jsonl"))
+def budget(run: Path, events: list[dict]) -> Budget:
     windows = _off_charger(events)
     log = mavutil.mavlink_connection(str(run / "mission.tlog"))
     b, armed, prev, rest = Budget(), False, None, None
@@ -123,8 +122,8 @@ def _doing(events: list[dict], start: float, end: float) -> str:
 
 
 def report(run: Path) -> None:
-    b = budget(run)
     events = list(read_events(run / "events.jsonl"))
+    b = budget(run, events)
     summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").exists() else {}
     print(f"{run}: {b.flight_s:.0f} s of flight, {b.reached} waypoints reached, coverage cruise {b.cruise_mps:.2f} m/s")
     edges = ("0",) + tuple(f"{v:g}" for v in BANDS)
