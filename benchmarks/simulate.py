@@ -95,7 +95,7 @@ def planned(cfg, world, cost: float = 1.0, late: int = 0) -> dict:
     """
     sc = cfg.scenario
     energy = flight_energy(cfg)  # the agent keeps a reserve: the plan it is held to keeps it too
-    energy = replace(energy, coverage_per_m=energy.coverage_per_m * cost, travel_per_m=energy.travel_per_m * cost)
+    energy = energy.scaled(cost)
     return summary_dict(world, energy, run(world, energy, sc.sensor.range_m, sc.sensor.beams, sc.planner.strategy,
                                            late=late), sc.planner.strategy)
 

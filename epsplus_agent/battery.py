@@ -42,12 +42,18 @@ class CostFit:
 
 @dataclass(frozen=True)
 class _Mark:
-    """A reading and the odometer (metres covered, in transit) and vehicle time it came at."""
+    """A reading and the odometer (metres covered, in transit, turns) and vehicle time it came at."""
 
     pct: float
     coverage_m: float
     travel_m: float
     t: float
+    turns: int = 0
+
+    def cost_since(self, before: "_Mark", model: EnergyModel) -> float:
+        """What the model says the flight from ``before`` to this mark cost."""
+        return (model.cost(self.coverage_m - before.coverage_m, "coverage")
+                + model.cost(self.travel_m - before.travel_m, "advance") + model.turns(self.turns - before.turns))
 
 
 @dataclass(frozen=True)
@@ -106,8 +112,8 @@ class EnergyEstimator:
         """A battery percentage in model units (a full battery is E0)."""
         return self.model.capacity * min(pct, self.full_pct) / self.full_pct
 
-    def observe(self, reading: BatteryReading, coverage_m: float, travel_m: float) -> str | None:
-        """Take a battery reading with the odometer (metres covered, metres in transit) at that time.
+    def observe(self, reading: BatteryReading, coverage_m: float, travel_m: float, turns: int = 0) -> str | None:
+        """Take a battery reading with the odometer (metres covered, metres in transit, turns) at that time.
 
         Returns a flag message when the reading is judged untrustworthy, else None.
         """
@@ -117,12 +123,12 @@ class EnergyEstimator:
         flag = None
         if prev is not None and prev.remaining_pct is not None:
             flag = self._check(prev.remaining_pct, reading.remaining_pct, coverage_m, travel_m)
-        mark = _Mark(reading.remaining_pct, coverage_m, travel_m, reading.t)
+        mark = _Mark(reading.remaining_pct, coverage_m, travel_m, reading.t, turns)
         if flag:
             self.flags.append(flag)
             self.trusted = False
             if "jump" in flag:  # keep the last good reading, at this odometer and time
-                self._prev = _Mark(prev.remaining_pct, coverage_m, travel_m, reading.t)
+                self._prev = _Mark(prev.remaining_pct, coverage_m, travel_m, reading.t, turns)
                 return flag
         elif prev is not None and reading.remaining_pct != prev.remaining_pct:
             self.trusted = True
@@ -192,8 +198,7 @@ class EnergyEstimator:
         if full is None or not self.trusted or mark.pct >= self._low:
             return
         self._low = mark.pct
-        spent = (self.model.cost(mark.coverage_m - full.coverage_m, "coverage")
-                 + self.model.cost(mark.travel_m - full.travel_m, "advance"))
+        spent = mark.cost_since(full, self.model)
         self._span = _Span(self.units(full.pct) - self.units(mark.pct), spent, max(mark.t - full.t, 0.0))
 
     def _new_trip(self, mark: _Mark) -> None:
@@ -246,8 +251,7 @@ class EnergyEstimator:
         if onset is None or now is None:
             return model_left
         ratio = self.cost_ratio()
-        per_metre = (self.model.cost(now.coverage_m - onset.coverage_m, "coverage")
-                     + self.model.cost(now.travel_m - onset.travel_m, "advance")) * ratio
+        per_metre = now.cost_since(onset, self.model) * ratio
         per_second = self.drain_rate() * max(now.t - onset.t, 0.0)
         if onset.pct >= self.full_pct and per_metre == 0:
             per_second = 0.0  # resting on the charger: the gauge is right to stay at full

@@ -102,9 +102,10 @@ class Legs:
         for step in self.steps[:k]:
             cost += model.cost(math.dist(prev, step.cell) * self.frame.cell_m, step.segment)
             prev = step.cell
+        cost += model.turns(max(base.turns - self.planner.turns, 0))
         there = self.planner.energy_left - cost
         home = base.home_path(base.position)
-        if there < model.cost(_length(home) * self.frame.cell_m, "retreat"):
+        if there < model.cost(_length(home) * self.frame.cell_m, "retreat") + model.turns(max(len(home) - 1, 0)):
             return None
         base.set_energy_left(min(base.energy_left, there))
         base.margin = self.planner.margin
@@ -210,7 +211,7 @@ class Legs:
         step = self.steps.pop(0)
         passed, self.planner = self.planner, self.states.pop(0)
         self.planner.learn_from(passed)  # what was seen since the copy was made is not forgotten
-        self.account(step)
+        self.account(step, max(self.planner.turns - passed.turns, 0))
         self.senses.segment = step.segment
         seen = self.senses.pending
         self.planner.observe(seen.free, seen.obstacles)
@@ -232,11 +233,13 @@ class Legs:
             else:
                 self.planner.uncover(cell)
 
-    def account(self, step: Step) -> None:
-        """A step flown: the log, the counters, the picture's path."""
+    def account(self, step: Step, turns: int = 0) -> None:
+        """A step flown (with the ``turns`` the planner made on it): the log, the counters, the picture's path."""
         prev = self.flown[-1].cell
         metres = math.dist(prev, step.cell) * self.frame.cell_m
-        self.stats.energy_model_used += self.planner.config.energy.cost(metres, step.segment)
+        model = self.planner.config.energy
+        self.stats.energy_model_used += model.cost(metres, step.segment) + model.turns(turns)
+        self.stats.turns += turns
         self.stats.committed_m += metres
         self.stats.steps += 1
         self.flown.append(step)

@@ -1,12 +1,21 @@
-"""The ε*+ energy model (Definition 3 of the paper): energy is proportional to path length.
+"""The ε*+ energy model (Definition 3 of the paper): energy is proportional to path length,
+plus, where the vehicle must stop, a price per turn.
 
 Coverage moves cost ``coverage_per_m`` per metre (the paper: twice the travel rate); advance
 and retreat moves cost ``travel_per_m``. Tasking a cell costs nothing by itself: only motion
 is charged, so a cell reached at the end of an advance is covered at the travel rate.
+
+``per_turn`` (0 in the paper) is what a change of direction costs on top of the metres.
+ArduSub's S-curve navigator stops at every corner of a mission (real SITL, 90° corners), and a
+vehicle whose battery is mostly hotel load pays for the second or so that braking and
+accelerating again lose: on the emulator about a second a waypoint, a third of a unit
+(benchmarks/time_budget.py). A model that counts only metres plans trips the vehicle cannot
+fly: the agent learns the dearer metre from its battery and flies more trips than the plan.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 SEGMENTS = ("coverage", "advance", "retreat")
 
@@ -17,6 +26,7 @@ class EnergyModel:
     coverage_per_m: float = 1.0
     travel_per_m: float = 0.5  # advance and retreat
     reserve: float = 0.0  # never plan below this much energy left
+    per_turn: float = 0.0  # a change of direction (a stop at a waypoint), on top of the metres
 
     def __post_init__(self) -> None:
         if not self.capacity > 0:
@@ -27,6 +37,8 @@ class EnergyModel:
             )
         if not 0 <= self.reserve < self.capacity:
             raise ValueError(f"reserve must be in [0, capacity), got {self.reserve}")
+        if not 0 <= self.per_turn < self.capacity:
+            raise ValueError(f"per_turn must be in [0, capacity), got {self.per_turn}")
 
     def rate(self, segment: str) -> float:
         if segment == "coverage":
@@ -39,6 +51,15 @@ class EnergyModel:
         """Energy to move ``metres`` on a segment of kind ``segment``."""
         return metres * self.rate(segment)
 
+    def turns(self, n: float) -> float:
+        """Energy of ``n`` changes of direction."""
+        return n * self.per_turn
+
+    def scaled(self, factor: float) -> "EnergyModel":
+        """Every cost (metres and turns) times ``factor``: a vehicle dearer than the model."""
+        return replace(self, coverage_per_m=self.coverage_per_m * factor, travel_per_m=self.travel_per_m * factor,
+                       per_turn=self.per_turn * factor)
+
     @property
     def usable(self) -> float:
         """Energy a full charge may spend before touching the reserve."""
@@ -50,4 +71,13 @@ class EnergyModel:
             "coverage_per_m": self.coverage_per_m,
             "travel_per_m": self.travel_per_m,
             "reserve": self.reserve,
+            "per_turn": self.per_turn,
         }
+
+
+def turned(heading: tuple[float, float], a: tuple[int, int], b: tuple[int, int]) -> bool:
+    """Does the move ``a`` -> ``b`` leave ``heading`` (a unit vector)? A move of zero length does not."""
+    d = math.dist(a, b)
+    if d == 0:
+        return False
+    return abs((b[0] - a[0]) / d - heading[0]) + abs((b[1] - a[1]) / d - heading[1]) > 1e-9

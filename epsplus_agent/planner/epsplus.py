@@ -32,6 +32,7 @@ import numpy as np
 from ..geometry import Cell
 from . import etm, wavefront
 from .config import _EPS, STRATEGIES, PlannerConfig, Step
+from .energy import turned
 from .grid import U, Grid
 from .knowledge import Knowledge
 from .lattice import HomeField, Lattice
@@ -84,6 +85,7 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
         self.deferred: dict[Cell, int] = {}  # no known path: epoch when given up
         self.beyond: dict[Cell, int] = {}  # round trip over E0: epoch when given up
         self.lengths = {"coverage": 0.0, "advance": 0.0, "retreat": 0.0}
+        self.turns = 0  # changes of direction, each priced ``energy.per_turn``
         # energy held back on top of the reserve for costs no step shows: a vehicle that waits
         # while its next mission is uploaded drains as it waits (set by the agent, not saved)
         self.margin = 0.0
@@ -172,6 +174,9 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
 
     def _move(self, cell: Cell, segment: str) -> None:
         d = _dist(self.position, cell)
+        if turned(self.heading, self.position, cell):
+            self.turns += 1
+            self.energy_left -= self.energy.per_turn
         if d > 0:
             self.heading = ((cell[0] - self.position[0]) / d, (cell[1] - self.position[1]) / d)
         metres = d * self.config.cell_m
@@ -186,6 +191,8 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
             return self._begin_retreat(final=True)
         cell = choice.cell
         move = self.energy.cost(_dist(self.position, cell) * self.config.cell_m, "coverage")
+        if turned(self.heading, self.position, cell):
+            move += self.energy.per_turn
         if not self._home_affordable(cell, move):
             return self._begin_retreat(final=False)
         self._move(cell, "coverage")
@@ -201,18 +208,21 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
         """After the move to ``cell``, is the way home from there still paid for?
 
         The lattice distance (an upper bound of the taut way) usually says so; only when it
-        does not is the taut path computed, and then kept for the retreat from ``cell``.
+        does not is the taut path computed, and then kept for the retreat from ``cell``. The
+        way home turns at each of its corners and once onto it; with no path at hand, a corner
+        a cell is the bound (a taut path's corners are distinct lattice points).
         """
-        if self._affordable(move, self._fields().distance(cell)):
+        home_cells = self._fields().distance(cell)
+        if self._affordable(move, home_cells, home_cells + 1):
             return True
         path = self._taut_home(cell)
-        if path is None or not self._affordable(move, path_length(path)):
+        if path is None or not self._affordable(move, path_length(path), len(path) - 1):
             return False
         self._safe = (cell, path)
         return True
 
-    def _affordable(self, move: float, home_cells: float) -> bool:
-        need = move + self._travel(home_cells) + self.energy.reserve + self.margin
+    def _affordable(self, move: float, home_cells: float, home_turns: float) -> bool:
+        need = move + self._travel(home_cells) + self.energy.turns(home_turns) + self.energy.reserve + self.margin
         return self.energy_left + _EPS >= need
 
     def _choose(self) -> etm.Choice | None:

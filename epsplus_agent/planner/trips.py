@@ -36,7 +36,7 @@ class Trips:
         if cell is None or cell == self.dock or not self.last_trip_progressed:
             return None
         home = self._taut_home(cell)
-        if home is None or 2 * self._travel(path_length(home)) > self.energy.usable + _EPS:
+        if home is None or 2 * self._way_cost(home) > self.energy.usable + _EPS:
             return None
         return cell, home[::-1]
 
@@ -62,7 +62,7 @@ class Trips:
             home = self._taut_home(cell)
             if home is None:
                 self._exclude(cell, self.deferred)
-            elif 2 * self._travel(path_length(home)) > self.energy.usable + _EPS:
+            elif 2 * self._way_cost(home) > self.energy.usable + _EPS:
                 self._exclude(cell, self.beyond)
             else:
                 return cell, home[::-1]
@@ -83,6 +83,10 @@ class Trips:
             prefer = (self.retreat_from[0] + dr, self.retreat_from[1])
         self.etm_state = etm.cp_level(0)
         return etm.plateau_target(self.grid, self.maps.field, self.dock, prefer)
+
+    def _way_cost(self, path: list[Cell]) -> float:
+        """Travel along ``path``: its metres, and a turn at each of its corners and onto it."""
+        return self._travel(path_length(path)) + self.energy.turns(len(path) - 1)
 
     def _closest_to_dock(self) -> Cell | None:
         """The target with the shortest known way home (ties: highest B, then row-major); if no
