@@ -16,10 +16,17 @@ def assert_run_is_sound(world, energy, result) -> None:
     cells = [dock] + [s.cell for s in steps]
     for a, b in zip(cells, cells[1:]):
         assert not segment_blocked(world.blocked, cell_centre(a), cell_centre(b)), (a, b)
-    # replay the energy model independently; every retreat ends at the dock, then a recharge
-    left, prev = energy.capacity, dock
+    # replay the energy model independently (metres, and a turn wherever the direction changes,
+    # the vehicle setting off facing north); every retreat ends at the dock, then a recharge
+    left, prev, heading = energy.capacity, dock, (-1.0, 0.0)
     for i, s in enumerate(steps):
-        left -= energy.cost(np.hypot(s.cell[0] - prev[0], s.cell[1] - prev[1]) * world.cell_m, s.segment)
+        d = float(np.hypot(s.cell[0] - prev[0], s.cell[1] - prev[1]))
+        left -= energy.cost(d * world.cell_m, s.segment)
+        if d > 0:
+            way = ((s.cell[0] - prev[0]) / d, (s.cell[1] - prev[1]) / d)
+            if not np.allclose(way, heading, atol=1e-9):
+                left -= energy.per_turn
+            heading = way
         assert abs(left - s.energy_left) < 1e-6
         assert left >= energy.reserve - 1e-9
         last_of_retreat = s.segment == "retreat" and (i + 1 == len(steps) or steps[i + 1].segment != "retreat")
@@ -55,9 +62,11 @@ def cut_off_by(world, cells: set) -> set:
     return {tuple(map(int, c)) for c in np.argwhere(reach & (labels != labels[world.dock]))} - set(cells)
 
 
-def assert_left_only_beyond_reach(world, result, capacity: float, travel_per_m: float = 0.5) -> None:
-    """A reachable cell is left only if the planner's own best known way there and back exceeds
-    E0, or if every way to it passes such a cell (the sonar never saw past them)."""
+def assert_left_only_beyond_reach(world, result, capacity: float, travel_per_m: float = 0.5,
+                                  per_turn: float = 0.0) -> None:
+    """A reachable cell is left only if the planner's own best known way there and back (its
+    metres, and a turn at each corner and onto it) exceeds E0, or if every way to it passes such
+    a cell (the sonar never saw past them)."""
     from epsplus_agent.planner.visibility import path_length
 
     p = result.planner
@@ -66,8 +75,9 @@ def assert_left_only_beyond_reach(world, result, capacity: float, travel_per_m: 
     assert missing <= beyond | cut_off_by(world, beyond), sorted(missing - beyond)[:5]
     for cell in missing & beyond:
         home = p.home_path(cell)
-        assert not home or 2 * travel_per_m * path_length(home) * world.cell_m > capacity - 1e-9, cell
-    if capacity >= 2 * travel_per_m * world.blocked.size * world.cell_m:
+        way = travel_per_m * path_length(home) * world.cell_m + per_turn * (len(home) - 1)
+        assert not home or 2 * way > capacity - 1e-9, cell
+    if capacity >= 2 * (travel_per_m + per_turn) * world.blocked.size * world.cell_m:
         assert not missing  # E0 above any possible round trip: everything reachable is covered
 
 

@@ -95,6 +95,19 @@ def test_resting_full_on_the_charger_costs_nothing():
     assert est.energy_left(100.0) == 100.0
 
 
+def test_turns_the_model_prices_are_not_taken_for_a_dearer_metre():
+    """A vehicle that pays per metre and per turn exactly what the model says costs it ratio 1;
+    the same readings under a metres-only model make every metre look dearer."""
+    turning, metres_only = (EnergyEstimator(EnergyModel(capacity=100.0, coverage_per_m=1.0, per_turn=pt))
+                            for pt in (0.5, 0.0))
+    for m in range(1, 41):  # a turn every metre: each metre and its turn cost 1.5 units
+        for est in (turning, metres_only):
+            est.observe(reading(100 if m == 1 else 100 - 1.5 * (m - 1)), float(m - 1), 0.0, m - 1)
+    assert abs(turning.cost_ratio() - 1.0) < 1e-9
+    assert abs(metres_only.cost_ratio() - 1.5) < 1e-9
+    assert abs(turning.energy_left(1000.0) - turning.units(41.5)) < 1e-9
+
+
 def test_the_reserve_stays_in_battery_units_when_metres_cost_more():
     """Only what lies above the reserve buys metres at the learned cost: dividing the reserve by
     the ratio too sent the vehicle home with the reserve times the ratio."""

@@ -86,6 +86,7 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
         self.beyond: dict[Cell, int] = {}  # round trip over E0: epoch when given up
         self.lengths = {"coverage": 0.0, "advance": 0.0, "retreat": 0.0}
         self.turns = 0  # changes of direction, each priced ``energy.per_turn``
+        self.moving: tuple[float, float] = self.heading  # the last move's direction (the ETM's heading may differ)
         # energy held back on top of the reserve for costs no step shows: a vehicle that waits
         # while its next mission is uploaded drains as it waits (set by the agent, not saved)
         self.margin = 0.0
@@ -174,11 +175,11 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
 
     def _move(self, cell: Cell, segment: str) -> None:
         d = _dist(self.position, cell)
-        if turned(self.heading, self.position, cell):
+        if turned(self.moving, self.position, cell):
             self.turns += 1
             self.energy_left -= self.energy.per_turn
         if d > 0:
-            self.heading = ((cell[0] - self.position[0]) / d, (cell[1] - self.position[1]) / d)
+            self.heading = self.moving = ((cell[0] - self.position[0]) / d, (cell[1] - self.position[1]) / d)
         metres = d * self.config.cell_m
         self.energy_left -= self.energy.cost(metres, segment)
         self.lengths[segment] += metres
@@ -191,7 +192,7 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
             return self._begin_retreat(final=True)
         cell = choice.cell
         move = self.energy.cost(_dist(self.position, cell) * self.config.cell_m, "coverage")
-        if turned(self.heading, self.position, cell):
+        if turned(self.moving, self.position, cell):
             move += self.energy.per_turn
         if not self._home_affordable(cell, move):
             return self._begin_retreat(final=False)
