@@ -139,7 +139,18 @@ def report(run: Path) -> None:
     lost = b.lost_s()
     print(f"  lost against cruising: {lost:.0f} s ({rest_s:.0f} at rest, {(lost - rest_s) / max(b.reached, 1):.2f} s "
           f"a waypoint braking and speeding up); cost ratio they explain {b.flight_s / max(b.flight_s - lost, 1e-9):.2f}, "
-          f"learned from the battery {summary.get('cost_ratio', float('nan')):.2f}")
+          f"learned from the battery {_metres_only_ratio(summary):.2f}")
+    if summary.get("energy_used_turns"):
+        print(f"  the model priced {summary['turns']} turns at {summary['energy_used_turns']:.0f} units: the agent's "
+              f"ratio over metres and turns was {summary['cost_ratio']:.2f}")
+
+
+def _metres_only_ratio(summary: dict) -> float:
+    """The learned cost ratio over the metres alone (the agent's own figure is over the metres and
+    the turns its model priced): comparable with the seconds lost, which count every stop."""
+    ratio, model = summary.get("cost_ratio", float("nan")), summary.get("energy_used_model", 0.0)
+    turns = summary.get("energy_used_turns", 0.0)
+    return ratio * model / (model - turns) if model > turns else ratio
 
 
 def main() -> None:

@@ -221,9 +221,11 @@ def summarise(agent: Agent, stats: RunStats, world: GridMap, extra: dict | None 
                           "total": round(stats.coverage_m + stats.travel_m, 3)},
         # the plan as flown: the cells committed to, straight lines between them (the track is above)
         "committed_path_m": round(stats.committed_m, 3),
-        "energy_used_model": round(stats.energy_model_used, 3),
+        "energy_used_model": round(stats.energy_model_used, 3),  # metres and turns, by the planner's model
+        "turns": stats.turns,
+        "energy_used_turns": round(planner.config.energy.turns(stats.turns), 3),
         "energy_used_measured": round(stats.energy_measured_used, 3),
-        "cost_ratio": round(agent.energy.cost_ratio(), 4),  # a metre by the battery / by the model, over all trips
+        "cost_ratio": round(agent.energy.cost_ratio(), 4),  # flight by the battery / by the model, over all trips
         "learned_cost_per_m": None if fit is None else {"coverage": round(fit.coverage_per_m, 4),
                                                          "travel": round(fit.travel_per_m, 4),
                                                          "samples": fit.samples},

@@ -308,3 +308,31 @@ def test_a_hold_on_a_long_transit_waits_where_the_upload_s_reach_runs_out_or_sto
     blocked[6:9, 3:6] = True  # from there the way on to (9, 9) is no longer clear
     held, why = flight().hold_mission(SPEC)
     assert held is None and why == "the first wait ahead is far down a long leg"
+
+
+def test_committed_steps_pay_for_their_turns_in_the_agents_energy_account():
+    """The model energy the agent counts (what the battery is compared with to learn the cost
+    ratio) is the planner's own: metres, and a turn wherever the committed way changes direction."""
+    model = EnergyModel(200.0, 1.0, 0.5, per_turn=0.5)
+    planner = EpsilonStarPlus(PlannerConfig(shape=(10, 10), dock=(9, 0), energy=model))
+    planner.observe({(r, c) for r in range(10) for c in range(10)}, set())
+    stats, events = RunStats(), EventLog(None)
+    senses = Perception(FRAME, (10, 10), OPTS, stats, planner.observe)
+    legs = Legs(planner, FRAME, OPTS, senses, stats, events)
+    senses.track_cells.add(0.0, 0.0)
+    senses.track.append((0.0, 0.0, 0.0))
+    legs.replace(*legs.plan())
+    cells = [s.cell for s in legs.steps[:30]]
+    for cell in cells:  # the vehicle flies the first thirty planned cells (a spiral's three sides)
+        n, e = FRAME.cell_to_local(cell)
+        stats.coverage_m += 1.0
+        senses.track_cells.add(n, e)
+        senses.track.append((n, e, stats.odometer_m))
+    assert legs.commit_reached() and legs.planner.position == cells[-1]
+    moves = [np.subtract(b, a) for a, b in zip([(9, 0)] + cells, cells) if a != b]
+    ways = [m / np.hypot(*m) for m in moves]
+    turns = sum(not np.allclose(v, w) for v, w in zip([(-1, 0)] + ways, ways))  # setting off facing north
+    assert turns >= 3 and stats.turns == turns
+    metres = sum(np.hypot(*m) for m in moves)
+    assert abs(stats.energy_model_used - (metres + 0.5 * turns)) < 1e-9
+    assert abs(legs.planner.energy_left - (200.0 - stats.energy_model_used)) < 1e-9

@@ -34,6 +34,7 @@ def test_plan_writes_trajectory_summary_and_figure(tmp_path, small_map, capsys):
     (["--sensor-range", "0"], "--sensor-range"),
     (["--cell", "0"], "--cell"),
     (["--energy", "0.5"], "too small"),
+    (["--turn-cost", "-1"], "--turn-cost must be a number >= 0, got -1.0"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, small_map, capsys, extra, needle):
     code = _run(["plan", "--map", str(small_map), "--out", str(tmp_path / "o"), *extra])
@@ -75,3 +76,31 @@ def test_scenario_loader_tolerates_foreign_sections_and_names_bad_keys(tmp_path)
         parse_scenario({"energy": {"per_turn": -0.3}})
     paper = load_scenario("configs/paper.toml")
     assert paper.energy.capacity == 320.0 and paper.map.file.endswith("scenario1.txt")
+
+
+def test_priced_turns_make_the_plan_pay_for_its_corners(tmp_path, small_map):
+    """The same map with and without a price per turn: the priced plan's energy is its metres'
+    and its corners', and it needs at least as many trips."""
+    runs = {}
+    for cost in ("0", "0.5"):
+        out = tmp_path / cost
+        assert main(["plan", "--map", str(small_map), "--out", str(out), "--energy", "30", "--turn-cost", cost,
+                     "--no-picture"]) == 0
+        runs[cost] = json.loads((out / "summary.json").read_text())
+    flat, priced = runs["0"], runs["0.5"]
+    lengths = priced["path_length_m"]
+    metres = lengths["coverage"] + 0.5 * (lengths["advance"] + lengths["retreat"])
+    assert priced["energy_used"] > metres + 1.0  # the corners were paid for
+    assert abs(flat["energy_used"] - (flat["path_length_m"]["coverage"] + 0.5 * (
+        flat["path_length_m"]["advance"] + flat["path_length_m"]["retreat"]))) < 1e-6
+    assert priced["trips"] >= flat["trips"] and priced["coverage_ratio"] == flat["coverage_ratio"] == 1.0
+
+
+def test_simulate_energy_override_keeps_the_scenarios_price_per_turn():
+    import argparse
+
+    from epsplus_agent.commands.simulate import _scenario_config
+
+    args = argparse.Namespace(config="configs/paper.toml", map=None, dock=None, energy=100.0, sensor_range=None)
+    energy = _scenario_config(args).scenario.energy
+    assert energy.capacity == 100.0 and energy.per_turn == 0.33

@@ -12,7 +12,6 @@ from pathlib import Path
 from ..config import Config, load_config, parse_config
 from .. import lockstep
 from ..errors import UserError
-from ..planner.energy import EnergyModel
 from ..scenario import MapSection, SensorSection
 from ..session import Outputs, Progress, fly, summarise, write_outputs
 from ..world import GridMap, load_map, parse_cell
@@ -65,8 +64,7 @@ def _scenario_config(args) -> Config:
         sc = replace(sc, map=replace(sc.map, dock=args.dock))
     if args.energy is not None:
         _positive("--energy", args.energy)
-        sc = replace(sc, energy=EnergyModel(args.energy, sc.energy.coverage_per_m, sc.energy.travel_per_m,
-                                            sc.energy.reserve))
+        sc = replace(sc, energy=replace(sc.energy, capacity=args.energy))
     if args.sensor_range is not None:
         _positive("--sensor-range", args.sensor_range)
         sc = replace(sc, sensor=SensorSection(args.sensor_range, sc.sensor.beams))
