@@ -42,18 +42,19 @@ class CostFit:
 
 @dataclass(frozen=True)
 class _Mark:
-    """A reading and the odometer (metres covered, in transit, turns) and vehicle time it came at."""
+    """A reading and the odometer (metres covered, in transit, the model's cost of the turns) and
+    vehicle time it came at."""
 
     pct: float
     coverage_m: float
     travel_m: float
     t: float
-    turns: int = 0
+    turns: float = 0.0
 
     def cost_since(self, before: "_Mark", model: EnergyModel) -> float:
         """What the model says the flight from ``before`` to this mark cost."""
         return (model.cost(self.coverage_m - before.coverage_m, "coverage")
-                + model.cost(self.travel_m - before.travel_m, "advance") + model.turns(self.turns - before.turns))
+                + model.cost(self.travel_m - before.travel_m, "advance") + self.turns - before.turns)
 
 
 @dataclass(frozen=True)
@@ -112,8 +113,9 @@ class EnergyEstimator:
         """A battery percentage in model units (a full battery is E0)."""
         return self.model.capacity * min(pct, self.full_pct) / self.full_pct
 
-    def observe(self, reading: BatteryReading, coverage_m: float, travel_m: float, turns: int = 0) -> str | None:
-        """Take a battery reading with the odometer (metres covered, metres in transit, turns) at that time.
+    def observe(self, reading: BatteryReading, coverage_m: float, travel_m: float, turns: float = 0.0) -> str | None:
+        """Take a battery reading with the odometer (metres covered, metres in transit, the model
+        units of the turns flown) at that time.
 
         Returns a flag message when the reading is judged untrustworthy, else None.
         """

@@ -37,7 +37,7 @@ class Gauge:
             if self._last_pct is not None and pct < self._last_pct:
                 self.stats.energy_measured_used += self.energy.units(self._last_pct) - self.energy.units(pct)
             self._last_pct = pct
-        flag = self.energy.observe(reading, self.stats.coverage_m, self.stats.travel_m, self.stats.turns)
+        flag = self.energy.observe(reading, self.stats.coverage_m, self.stats.travel_m, self.stats.turn_energy)
         if flag:
             self.events.emit("sensor_fault", sensor="battery", detail=flag)
 

@@ -102,10 +102,11 @@ class Legs:
         for step in self.steps[:k]:
             cost += model.cost(math.dist(prev, step.cell) * self.frame.cell_m, step.segment)
             prev = step.cell
-        cost += model.turns(max(base.turns - self.planner.turns, 0))
+        cost += max(base.turn_energy - self.planner.turn_energy, 0.0)
         there = self.planner.energy_left - cost
         home = base.home_path(base.position)
-        if there < model.cost(_length(home) * self.frame.cell_m, "retreat") + model.turns(max(len(home) - 1, 0)):
+        home_cost = model.cost(_length(home) * self.frame.cell_m, "retreat") + model.turns(max(len(home) - 1, 0), "retreat")
+        if there < home_cost:
             return None
         base.set_energy_left(min(base.energy_left, there))
         base.margin = self.planner.margin
@@ -211,7 +212,8 @@ class Legs:
         step = self.steps.pop(0)
         passed, self.planner = self.planner, self.states.pop(0)
         self.planner.learn_from(passed)  # what was seen since the copy was made is not forgotten
-        self.account(step, max(self.planner.turns - passed.turns, 0))
+        self.account(step, max(self.planner.turns - passed.turns, 0),
+                     max(self.planner.turn_energy - passed.turn_energy, 0.0))
         self.senses.segment = step.segment
         seen = self.senses.pending
         self.planner.observe(seen.free, seen.obstacles)
@@ -233,13 +235,15 @@ class Legs:
             else:
                 self.planner.uncover(cell)
 
-    def account(self, step: Step, turns: int = 0) -> None:
-        """A step flown (with the ``turns`` the planner made on it): the log, the counters, the picture's path."""
+    def account(self, step: Step, turns: int = 0, turn_energy: float = 0.0) -> None:
+        """A step flown (with the ``turns`` the planner made on it, and their cost): the log, the
+        counters, the picture's path."""
         prev = self.flown[-1].cell
         metres = math.dist(prev, step.cell) * self.frame.cell_m
         model = self.planner.config.energy
-        self.stats.energy_model_used += model.cost(metres, step.segment) + model.turns(turns)
+        self.stats.energy_model_used += model.cost(metres, step.segment) + turn_energy
         self.stats.turns += turns
+        self.stats.turn_energy += turn_energy
         self.stats.committed_m += metres
         self.stats.steps += 1
         self.flown.append(step)

@@ -131,7 +131,7 @@ def summary_dict(world: GridMap, energy: EnergyModel, result: RunResult, strateg
         if a != b:
             entered[b] = entered.get(b, 0) + 1
     lengths = {k: round(v, 6) for k, v in p.lengths.items()}
-    used = sum(energy.cost(v, k) for k, v in p.lengths.items()) + energy.turns(p.turns)
+    used = sum(energy.cost(v, k) for k, v in p.lengths.items()) + p.turn_energy
     dms = np.array(result.decision_ms or [0.0])
     return {
         "map": world.name,

@@ -72,7 +72,8 @@ class RunStats:
     coverage_m: float = 0.0
     travel_m: float = 0.0
     committed_m: float = 0.0  # straight lines between the cells committed to (the track is the two above)
-    turns: int = 0  # changes of direction of the steps committed to (each priced per_turn)
+    turns: int = 0  # changes of direction of the steps committed to ...
+    turn_energy: float = 0.0  # ... and what the model priced them at
     energy_model_used: float = 0.0     # model units, from the steps flown
     energy_measured_used: float = 0.0  # model units, from the battery's drops
     min_battery_pct: float | None = None

@@ -53,6 +53,7 @@ _TYPES = {
     ("map", "file"): str, ("map", "cell_m"): float, ("map", "dock"): "cell",
     ("energy", "capacity"): float, ("energy", "coverage_per_m"): float,
     ("energy", "travel_per_m"): float, ("energy", "reserve"): float, ("energy", "per_turn"): float,
+    ("energy", "travel_per_turn"): float,
     ("sensor", "range_m"): float, ("sensor", "beams"): int,
     ("planner", "strategy"): STRATEGIES, ("planner", "level0_radius"): int,
     ("planner", "coarse_radius"): int, ("planner", "turn_weight"): float,
@@ -80,7 +81,7 @@ def _value(where: str, section: str, key: str, value):
         raise UserError(f"{name} must be a {kind.__name__}, got {value!r}")
     if (section, key) in _POSITIVE and value <= 0:
         raise UserError(f"{name} must be positive, got {value!r}")
-    if (section, key) in (("energy", "reserve"), ("energy", "per_turn")) and value < 0:
+    if (section, key) in (("energy", "reserve"), ("energy", "per_turn"), ("energy", "travel_per_turn")) and value < 0:
         raise UserError(f"{name} must be >= 0, got {value!r}")
     return value
 

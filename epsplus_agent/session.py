@@ -223,7 +223,7 @@ def summarise(agent: Agent, stats: RunStats, world: GridMap, extra: dict | None 
         "committed_path_m": round(stats.committed_m, 3),
         "energy_used_model": round(stats.energy_model_used, 3),  # metres and turns, by the planner's model
         "turns": stats.turns,
-        "energy_used_turns": round(planner.config.energy.turns(stats.turns), 3),
+        "energy_used_turns": round(stats.turn_energy, 3),
         "energy_used_measured": round(stats.energy_measured_used, 3),
         "cost_ratio": round(agent.energy.cost_ratio(), 4),  # flight by the battery / by the model, over all trips
         "learned_cost_per_m": None if fit is None else {"coverage": round(fit.coverage_per_m, 4),

@@ -25,7 +25,7 @@ def assert_run_is_sound(world, energy, result) -> None:
         if d > 0:
             way = ((s.cell[0] - prev[0]) / d, (s.cell[1] - prev[1]) / d)
             if not np.allclose(way, heading, atol=1e-9):
-                left -= energy.per_turn
+                left -= energy.turn(s.segment)
             heading = way
         assert abs(left - s.energy_left) < 1e-6
         assert left >= energy.reserve - 1e-9
@@ -65,7 +65,7 @@ def cut_off_by(world, cells: set) -> set:
 def assert_left_only_beyond_reach(world, result, capacity: float, travel_per_m: float = 0.5,
                                   per_turn: float = 0.0) -> None:
     """A reachable cell is left only if the planner's own best known way there and back (its
-    metres, and a turn at each corner and onto it) exceeds E0, or if every way to it passes such
+    metres, and a turn at each corner and onto it, ``per_turn`` each) exceeds E0, or if every way to it passes such
     a cell (the sonar never saw past them)."""
     from epsplus_agent.planner.visibility import path_length
 

@@ -332,7 +332,7 @@ def test_committed_steps_pay_for_their_turns_in_the_agents_energy_account():
     moves = [np.subtract(b, a) for a, b in zip([(9, 0)] + cells, cells) if a != b]
     ways = [m / np.hypot(*m) for m in moves]
     turns = sum(not np.allclose(v, w) for v, w in zip([(-1, 0)] + ways, ways))  # setting off facing north
-    assert turns >= 3 and stats.turns == turns
+    assert turns >= 3 and stats.turns == turns and abs(stats.turn_energy - 0.5 * turns) < 1e-9
     metres = sum(np.hypot(*m) for m in moves)
     assert abs(stats.energy_model_used - (metres + 0.5 * turns)) < 1e-9
     assert abs(legs.planner.energy_left - (200.0 - stats.energy_model_used)) < 1e-9

@@ -102,7 +102,8 @@ def test_turns_the_model_prices_are_not_taken_for_a_dearer_metre():
                             for pt in (0.5, 0.0))
     for m in range(1, 41):  # a turn every metre: each metre and its turn cost 1.5 units
         for est in (turning, metres_only):
-            est.observe(reading(100 if m == 1 else 100 - 1.5 * (m - 1)), float(m - 1), 0.0, m - 1)
+            est.observe(reading(100 if m == 1 else 100 - 1.5 * (m - 1)), float(m - 1), 0.0,
+                        est.model.turns(m - 1, "coverage"))
     assert abs(turning.cost_ratio() - 1.0) < 1e-9
     assert abs(metres_only.cost_ratio() - 1.5) < 1e-9
     assert abs(turning.energy_left(1000.0) - turning.units(41.5)) < 1e-9

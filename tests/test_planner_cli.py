@@ -103,4 +103,4 @@ def test_simulate_energy_override_keeps_the_scenarios_price_per_turn():
 
     args = argparse.Namespace(config="configs/paper.toml", map=None, dock=None, energy=100.0, sensor_range=None)
     energy = _scenario_config(args).scenario.energy
-    assert energy.capacity == 100.0 and energy.per_turn == 0.33
+    assert energy.capacity == 100.0 and (energy.per_turn, energy.travel_per_turn) == (0.35, 0.71)

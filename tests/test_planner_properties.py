@@ -23,15 +23,15 @@ def worlds(draw):
 
 @SETTINGS
 @given(worlds(), st.sampled_from([14.0, 30.0, 60.0, 320.0]), st.sampled_from(STRATEGIES),
-       st.sampled_from([3.0, 5.0]), st.sampled_from([0.0, 0.33, 1.5]))
-def test_random_maps_are_covered_safely(world, capacity, strategy, sensor, per_turn):
+       st.sampled_from([3.0, 5.0]), st.sampled_from([(0.0, None), (0.33, None), (0.35, 0.72), (1.5, 0.2)]))
+def test_random_maps_are_covered_safely(world, capacity, strategy, sensor, turns):
     """Complete coverage of what E0 can reach, never below the reserve (turns paid for too),
     every segment clear of obstacles (not even touching a corner), each cell tasked once."""
-    energy = EnergyModel(capacity, 1.0, 0.5, per_turn=per_turn)
+    energy = EnergyModel(capacity, 1.0, 0.5, per_turn=turns[0], travel_per_turn=turns[1])
     result = run(world, energy, sensor, strategy=strategy)
     assert_run_is_sound(world, energy, result)
     assert_clearance(world, result)
-    assert_left_only_beyond_reach(world, result, capacity, per_turn=per_turn)
+    assert_left_only_beyond_reach(world, result, capacity, per_turn=energy.turn("advance"))
 
 
 @settings(max_examples=15, deadline=None)
@@ -45,13 +45,13 @@ def test_identical_input_gives_identical_output(world, strategy):
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(worlds(), st.sampled_from([30.0, 60.0, 320.0]), st.sampled_from(STRATEGIES), st.integers(1, 3),
-       st.sampled_from([0.0, 0.33]))
+       st.sampled_from([0.0, 0.35]))
 def test_readings_that_come_late_still_give_a_safe_complete_run(world, capacity, strategy, late, per_turn):
     """The agent decides a cell or two ahead of where the vehicle has sensed: a planner told of
     each reading only ``late`` steps on must still cover all it can reach, keep its reserve and
     keep clear of obstacles it had not seen when it chose the step."""
-    energy = EnergyModel(capacity, 1.0, 0.5, per_turn=per_turn)
+    energy = EnergyModel(capacity, 1.0, 0.5, per_turn=per_turn, travel_per_turn=2 * per_turn)
     result = run(world, energy, 5.0, strategy=strategy, late=late)
     assert_run_is_sound(world, energy, result)
     assert_clearance(world, result)
-    assert_left_only_beyond_reach(world, result, capacity, per_turn=per_turn)
+    assert_left_only_beyond_reach(world, result, capacity, per_turn=energy.turn("advance"))

@@ -28,8 +28,10 @@ def register(sub) -> None:
     p.add_argument("--travel-cost", type=float, default=0.5, metavar="T",
                    help="energy per metre advancing/retreating (default 0.5)")
     p.add_argument("--turn-cost", type=float, default=0.0, metavar="U",
-                   help="energy per change of direction, on top of the metres (default 0: the paper's model; "
-                        "the vehicle stops at every corner, and configs/paper.toml prices that at 0.33)")
+                   help="energy per change of direction while covering, on top of the metres (default 0: the "
+                        "paper's model; the vehicle stops at every corner, and configs/paper.toml prices that)")
+    p.add_argument("--travel-turn-cost", type=float, default=None, metavar="U",
+                   help="energy per change of direction advancing/retreating (default: --turn-cost)")
     p.add_argument("--sensor-range", type=float, default=5.0, metavar="R", help="sonar range in metres (default 5)")
     p.add_argument("--cell", type=float, default=1.0, metavar="M", help="cell size in metres (default 1)")
     p.add_argument("--strategy", choices=STRATEGIES, default=_DEFAULT_STRATEGY,
@@ -56,9 +58,12 @@ def main(args: argparse.Namespace) -> int:
     for name in ("energy", "cov_cost", "travel_cost", "sensor_range", "cell"):
         _positive("--" + name.replace("_", "-"), getattr(args, name))
     world = load_map(args.map, args.dock, args.cell)
-    if not (args.turn_cost >= 0 and math.isfinite(args.turn_cost)):
-        raise UserError(f"--turn-cost must be a number >= 0, got {args.turn_cost}")
-    energy = EnergyModel(args.energy, args.cov_cost, args.travel_cost, per_turn=args.turn_cost)
+    for name in ("turn_cost", "travel_turn_cost"):
+        value = getattr(args, name)
+        if value is not None and not (value >= 0 and math.isfinite(value)):
+            raise UserError(f"--{name.replace('_', '-')} must be a number >= 0, got {value}")
+    energy = EnergyModel(args.energy, args.cov_cost, args.travel_cost, per_turn=args.turn_cost,
+                         travel_per_turn=args.travel_turn_cost)
     if _has_free_neighbour(world) and energy.cost(2 * world.cell_m, "advance") > energy.usable:
         raise UserError(f"--energy {args.energy} is too small: reaching the nearest cell and coming back "
                         f"needs {energy.cost(2 * world.cell_m, 'advance'):g}")

@@ -26,7 +26,8 @@ class EnergyModel:
     coverage_per_m: float = 1.0
     travel_per_m: float = 0.5  # advance and retreat
     reserve: float = 0.0  # never plan below this much energy left
-    per_turn: float = 0.0  # a change of direction (a stop at a waypoint), on top of the metres
+    per_turn: float = 0.0  # a change of direction (a stop at a waypoint) while covering, on top of the metres
+    travel_per_turn: float | None = None  # the same in advance and retreat (None: per_turn)
 
     def __post_init__(self) -> None:
         if not self.capacity > 0:
@@ -37,8 +38,10 @@ class EnergyModel:
             )
         if not 0 <= self.reserve < self.capacity:
             raise ValueError(f"reserve must be in [0, capacity), got {self.reserve}")
-        if not 0 <= self.per_turn < self.capacity:
-            raise ValueError(f"per_turn must be in [0, capacity), got {self.per_turn}")
+        for name in ("per_turn", "travel_per_turn"):
+            value = getattr(self, name)
+            if value is not None and not 0 <= value < self.capacity:
+                raise ValueError(f"{name} must be in [0, capacity), got {value}")
 
     def rate(self, segment: str) -> float:
         if segment == "coverage":
@@ -51,14 +54,23 @@ class EnergyModel:
         """Energy to move ``metres`` on a segment of kind ``segment``."""
         return metres * self.rate(segment)
 
-    def turns(self, n: float) -> float:
-        """Energy of ``n`` changes of direction."""
-        return n * self.per_turn
+    def turn(self, segment: str) -> float:
+        """Energy of a change of direction on a segment of kind ``segment``: a stop loses more
+        time from transit speed than from coverage speed."""
+        self.rate(segment)  # a kind it does not know is an error here too
+        if segment == "coverage" or self.travel_per_turn is None:
+            return self.per_turn
+        return self.travel_per_turn
+
+    def turns(self, n: float, segment: str) -> float:
+        """Energy of ``n`` changes of direction on a segment of kind ``segment``."""
+        return n * self.turn(segment)
 
     def scaled(self, factor: float) -> "EnergyModel":
         """Every cost (metres and turns) times ``factor``: a vehicle dearer than the model."""
+        travel_turn = None if self.travel_per_turn is None else self.travel_per_turn * factor
         return replace(self, coverage_per_m=self.coverage_per_m * factor, travel_per_m=self.travel_per_m * factor,
-                       per_turn=self.per_turn * factor)
+                       per_turn=self.per_turn * factor, travel_per_turn=travel_turn)
 
     @property
     def usable(self) -> float:
@@ -72,6 +84,7 @@ class EnergyModel:
             "travel_per_m": self.travel_per_m,
             "reserve": self.reserve,
             "per_turn": self.per_turn,
+            "travel_per_turn": self.travel_per_turn,
         }
 
 

@@ -85,7 +85,8 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
         self.deferred: dict[Cell, int] = {}  # no known path: epoch when given up
         self.beyond: dict[Cell, int] = {}  # round trip over E0: epoch when given up
         self.lengths = {"coverage": 0.0, "advance": 0.0, "retreat": 0.0}
-        self.turns = 0  # changes of direction, each priced ``energy.per_turn``
+        self.turns = 0  # changes of direction ...
+        self.turn_energy = 0.0  # ... and what they cost (``energy.turn`` of the segment each began)
         self.moving: tuple[float, float] = self.heading  # the last move's direction (the ETM's heading may differ)
         # energy held back on top of the reserve for costs no step shows: a vehicle that waits
         # while its next mission is uploaded drains as it waits (set by the agent, not saved)
@@ -176,8 +177,9 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
     def _move(self, cell: Cell, segment: str) -> None:
         d = _dist(self.position, cell)
         if turned(self.moving, self.position, cell):
-            self.turns += 1
-            self.energy_left -= self.energy.per_turn
+            cost = self.energy.turn(segment)
+            self.turns, self.turn_energy = self.turns + 1, self.turn_energy + cost
+            self.energy_left -= cost
         if d > 0:
             self.heading = self.moving = ((cell[0] - self.position[0]) / d, (cell[1] - self.position[1]) / d)
         metres = d * self.config.cell_m
@@ -193,7 +195,7 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
         cell = choice.cell
         move = self.energy.cost(_dist(self.position, cell) * self.config.cell_m, "coverage")
         if turned(self.moving, self.position, cell):
-            move += self.energy.per_turn
+            move += self.energy.turn("coverage")
         if not self._home_affordable(cell, move):
             return self._begin_retreat(final=False)
         self._move(cell, "coverage")
@@ -223,7 +225,8 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
         return True
 
     def _affordable(self, move: float, home_cells: float, home_turns: float) -> bool:
-        need = move + self._travel(home_cells) + self.energy.turns(home_turns) + self.energy.reserve + self.margin
+        need = (move + self._travel(home_cells) + self.energy.turns(home_turns, "retreat") + self.energy.reserve
+                + self.margin)
         return self.energy_left + _EPS >= need
 
     def _choose(self) -> etm.Choice | None:

@@ -50,7 +50,7 @@ class SavedState:
         d["deferred"] = [[r, c, ep] for (r, c), ep in sorted(self.deferred.items())]
         d["beyond"] = [[r, c, ep] for (r, c), ep in sorted(self.beyond.items())]
         d["lengths"] = dict(self.lengths)
-        d["turns"], d["moving"] = self.turns, list(self.moving)
+        d["turns"], d["turn_energy"], d["moving"] = self.turns, self.turn_energy, list(self.moving)
         d["safe"] = None if self._safe is None else [list(self._safe[0]), [list(c) for c in self._safe[1]]]
         return d
 
@@ -70,7 +70,8 @@ class SavedState:
         p.deferred = {(r, c): ep for r, c, ep in d["deferred"]}
         p.beyond = {(r, c): ep for r, c, ep in d["beyond"]}
         p.lengths = dict(d["lengths"])
-        p.turns = int(d.get("turns", 0))  # state files from before turns were priced have neither
+        p.turns = int(d.get("turns", 0))  # state files from before turns were priced have none of these
+        p.turn_energy = float(d.get("turn_energy", 0.0))
         p.moving = tuple(d.get("moving", p.heading))
         safe = d.get("safe")
         p._safe = None if safe is None else (tuple(safe[0]), [tuple(c) for c in safe[1]])

@@ -86,7 +86,7 @@ class Trips:
 
     def _way_cost(self, path: list[Cell]) -> float:
         """Travel along ``path``: its metres, and a turn at each of its corners and onto it."""
-        return self._travel(path_length(path)) + self.energy.turns(len(path) - 1)
+        return self._travel(path_length(path)) + self.energy.turns(len(path) - 1, "advance")
 
     def _closest_to_dock(self) -> Cell | None:
         """The target with the shortest known way home (ties: highest B, then row-major); if no
