@@ -49,12 +49,12 @@ class _Mark:
     coverage_m: float
     travel_m: float
     t: float
-    turns: float = 0.0
+    turn_units: float = 0.0
 
     def cost_since(self, before: "_Mark", model: EnergyModel) -> float:
         """What the model says the flight from ``before`` to this mark cost."""
         return (model.cost(self.coverage_m - before.coverage_m, "coverage")
-                + model.cost(self.travel_m - before.travel_m, "advance") + self.turns - before.turns)
+                + model.cost(self.travel_m - before.travel_m, "advance") + self.turn_units - before.turn_units)
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,8 @@ class EnergyEstimator:
         """A battery percentage in model units (a full battery is E0)."""
         return self.model.capacity * min(pct, self.full_pct) / self.full_pct
 
-    def observe(self, reading: BatteryReading, coverage_m: float, travel_m: float, turns: float = 0.0) -> str | None:
+    def observe(self, reading: BatteryReading, coverage_m: float, travel_m: float,
+                turn_units: float = 0.0) -> str | None:
         """Take a battery reading with the odometer (metres covered, metres in transit, the model
         units of the turns flown) at that time.
 
@@ -125,12 +126,12 @@ class EnergyEstimator:
         flag = None
         if prev is not None and prev.remaining_pct is not None:
             flag = self._check(prev.remaining_pct, reading.remaining_pct, coverage_m, travel_m)
-        mark = _Mark(reading.remaining_pct, coverage_m, travel_m, reading.t, turns)
+        mark = _Mark(reading.remaining_pct, coverage_m, travel_m, reading.t, turn_units)
         if flag:
             self.flags.append(flag)
             self.trusted = False
             if "jump" in flag:  # keep the last good reading, at this odometer and time
-                self._prev = _Mark(prev.remaining_pct, coverage_m, travel_m, reading.t, turns)
+                self._prev = _Mark(prev.remaining_pct, coverage_m, travel_m, reading.t, turn_units)
                 return flag
         elif prev is not None and reading.remaining_pct != prev.remaining_pct:
             self.trusted = True

@@ -74,6 +74,8 @@ def test_scenario_loader_tolerates_foreign_sections_and_names_bad_keys(tmp_path)
         parse_scenario({"planner": {"strategy": "fast"}})
     with pytest.raises(UserError, match=r"\[energy\] per_turn must be >= 0, got -0.3"):
         parse_scenario({"energy": {"per_turn": -0.3}})
+    with pytest.raises(UserError, match=r"\[energy\] travel_per_turn must be >= 0, got -1.0"):
+        parse_scenario({"energy": {"travel_per_turn": -1}})
     paper = load_scenario("configs/paper.toml")
     assert paper.energy.capacity == 320.0 and paper.map.file.endswith("scenario1.txt")
 

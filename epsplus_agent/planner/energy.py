@@ -5,12 +5,13 @@ Coverage moves cost ``coverage_per_m`` per metre (the paper: twice the travel ra
 and retreat moves cost ``travel_per_m``. Tasking a cell costs nothing by itself: only motion
 is charged, so a cell reached at the end of an advance is covered at the travel rate.
 
-``per_turn`` (0 in the paper) is what a change of direction costs on top of the metres.
-ArduSub's S-curve navigator stops at every corner of a mission (real SITL, 90° corners), and a
-vehicle whose battery is mostly hotel load pays for the second or so that braking and
-accelerating again lose: on the emulator about a second a waypoint, a third of a unit
-(benchmarks/time_budget.py). A model that counts only metres plans trips the vehicle cannot
-fly: the agent learns the dearer metre from its battery and flies more trips than the plan.
+``per_turn`` and ``travel_per_turn`` (0 in the paper) are what a change of direction costs on top
+of the metres, covering and in transit. ArduSub's S-curve navigator stops at every corner of a
+mission (real SITL, 90° corners), and a vehicle whose battery is mostly hotel load pays for the
+time that braking and accelerating again lose: on the emulator 1.06 s from coverage speed and
+2.17 s from transit speed, 0.35 and 0.71 units (benchmarks/stop_cost.py). A model that counts
+only metres plans trips the vehicle cannot fly: the agent learns the dearer metre from its
+battery and flies more trips than the plan.
 """
 from __future__ import annotations
 
