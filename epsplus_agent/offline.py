@@ -41,7 +41,8 @@ def run(world: GridMap, energy: EnergyModel = EnergyModel(), sensor_range_m: flo
     ``late``: each step's reading reaches the planner only after ``late`` more steps are
     decided. A vehicle that flies on while the next mission is planned and uploaded decides a
     cell or two ahead of where it has sensed; this is what that costs the planner alone. Readings
-    still pending are all taken when the planner has nothing left to do, and on the dock.
+    still pending are all taken when the planner has nothing left to do (and it looks for work
+    again, as the agent's does after every commit), and on the dock.
     """
     if strategy is not None:
         planner_options["strategy"] = strategy
@@ -62,6 +63,9 @@ def run(world: GridMap, energy: EnergyModel = EnergyModel(), sensor_range_m: flo
             if not pending:
                 break
             _sense_pending(planner, sonar, pending, 0, result)
+            planner.recheck_work()  # what the way home showed may be more to cover (as the agent does)
+            if planner.needs_recharge:
+                planner.recharge()
             continue
         result.steps.append(step)
         pending.append(step.cell)

@@ -173,3 +173,15 @@ def test_a_retreat_says_whether_energy_or_the_end_of_known_work_sent_it_home():
         if planner.needs_recharge:
             planner.recharge()
     assert len(why) >= 3 and why[:-1] == ["energy"] * (len(why) - 1) and why[-1] == "covered"
+
+
+@pytest.mark.parametrize("strategy", ["epsplus", "wavefront", "resume"])
+def test_readings_that_reach_the_planner_on_the_dock_still_get_covered(strategy):
+    """Readings three steps late: the run came home believing nothing reachable was left and
+    ended there with 30 cells behind the one door (5, 2) it had seen only on the way home. A
+    planner told more on the dock must look for work again, as the agent's does."""
+    world = map_from_text("....#.#..\n..###..##\n#..#.....\n.##.#.##.\n##.......\n...#.....\nD#..#....\n")
+    energy = EnergyModel(320.0, 1.0, 0.5)
+    result = run(world, energy, 5.0, strategy=strategy, late=3)
+    assert_run_is_sound(world, energy, result)
+    assert not uncovered_reachable(world, result)
