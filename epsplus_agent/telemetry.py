@@ -20,6 +20,7 @@ from .geometry import GeoFrame
 _HORIZONTAL = {getattr(mavlink, f"MAV_SENSOR_ROTATION_YAW_{a}"): float(a) for a in range(45, 360, 45)}
 _HORIZONTAL[mavlink.MAV_SENSOR_ROTATION_NONE] = 0.0
 _DOWNWARD = mavlink.MAV_SENSOR_ROTATION_PITCH_270
+HELD_M = 0.05  # how far the vehicle may have moved for its first known pose to stand for an earlier reading
 
 
 @dataclass(frozen=True)
@@ -253,13 +254,22 @@ class Telemetry:
         return None if yaw is None else (pose, (yaw + reading.bearing_deg) % 360.0)
 
     def pose_at(self, t: float) -> Pose | None:
-        """Pose interpolated at vehicle time ``t`` (None if too far from any sample)."""
+        """Pose interpolated at vehicle time ``t`` (None if too far from any sample).
+
+        Before the first pose there is nothing to interpolate from: the first one stands for it
+        only if the vehicle cannot have moved more than ``HELD_M`` in between. An agent restarted
+        in flight hears a sweep taken before the first position it is given; placed a second
+        earlier at that position (at 15x, under load), a wall beside the way came out half a cell
+        nearer and closed a free cell for good (the ten-kill test, 145 of 146 cells).
+        """
         if not self._poses:
             return None
         times = [p.t for p in self._poses]
         i = bisect.bisect_left(times, t)
         if i == 0 or i == len(times):
             p = self._poses[0] if i == 0 else self._poses[-1]
+            if i == 0 and p.speed * (p.t - t) > HELD_M:
+                return None
             return p if abs(p.t - t) <= self.max_age_s else None
         a, b = self._poses[i - 1], self._poses[i]
         w = 0.0 if b.t == a.t else (t - a.t) / (b.t - a.t)

@@ -33,6 +33,20 @@ def test_sweep_is_placed_at_the_pose_and_heading_of_its_instant():
     assert abs(pose.north - 0.5) < 1e-9 and bearing == 90.0
 
 
+def test_a_sweep_from_before_the_first_position_is_placed_only_if_the_vehicle_was_at_rest():
+    """An agent restarted in flight hears a sweep older than the first position it is given:
+    that position is where the vehicle is now, not where it swept."""
+    for vn, placed in ((0.33, False), (0.0, True)):
+        tel = Telemetry()
+        tel.ingest(attitude(0, 90))
+        readings = tel.ingest(sweep(1.0))
+        for msg in (mavlink.MAVLink_local_position_ned_message(2000, 3.0, 0.0, 2.0, vn, 0.0, 0.0),
+                    attitude(2000, 90), local(2250, 3.0 + vn / 4, 0.0), attitude(2250, 90)):
+            tel.ingest(msg)
+        assert tel.placeable(readings[0])
+        assert (tel.place(readings[0]) is not None) == placed
+
+
 def test_sweep_during_a_turn_is_refused():
     tel = Telemetry()
     for msg in (local(0, 0, 0), attitude(0, 0), local(1000, 0, 0), attitude(1000, 40)):
