@@ -62,9 +62,9 @@ def main() -> None:
     cfg = load_config(Path(args.config))
     energy, vehicle, dyn = cfg.scenario.energy, cfg.vehicle, DynamicsConfig()
     battery = BatteryConfig()
-    unit_j = battery.energy_per_metre(vehicle.coverage_speed * dyn.speed_fraction) / energy.coverage_per_m
-    print(f"{args.config}: a unit is {unit_j:.1f} J, {unit_j / battery.power_w(vehicle.coverage_speed * dyn.speed_fraction):.2f} s "
-          f"of coverage flight")
+    held = vehicle.coverage_speed * dyn.speed_fraction
+    unit_j = battery.energy_per_metre(held) / energy.coverage_per_m
+    print(f"{args.config}: a unit is {unit_j:.1f} J, {unit_j / battery.power_w(held):.2f} s of coverage flight")
     for name, commanded, segment in (("coverage", vehicle.coverage_speed, "coverage"),
                                      ("transit", vehicle.transit_speed, "advance")):
         seconds, units = stop_cost(commanded, dyn, battery, unit_j)

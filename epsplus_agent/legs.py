@@ -105,7 +105,8 @@ class Legs:
         cost += max(base.turn_energy - self.planner.turn_energy, 0.0)
         there = self.planner.energy_left - cost
         home = base.home_path(base.position)
-        home_cost = model.cost(_length(home) * self.frame.cell_m, "retreat") + model.turns(max(len(home) - 1, 0), "retreat")
+        home_cost = (model.cost(_length(home) * self.frame.cell_m, "retreat")
+                     + model.turns(max(len(home) - 1, 0), "retreat"))
         if there < home_cost:
             return None
         base.set_energy_left(min(base.energy_left, there))
