@@ -49,12 +49,12 @@ class _Mark:
     coverage_m: float
     travel_m: float
     t: float
-    turn_units: float = 0.0
+    turn_energy: float = 0.0
 
     def cost_since(self, before: "_Mark", model: EnergyModel) -> float:
         """What the model says the flight from ``before`` to this mark cost."""
         return (model.cost(self.coverage_m - before.coverage_m, "coverage")
-                + model.cost(self.travel_m - before.travel_m, "advance") + self.turn_units - before.turn_units)
+                + model.cost(self.travel_m - before.travel_m, "advance") + self.turn_energy - before.turn_energy)
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,7 @@ class EnergyEstimator:
         return self.model.capacity * min(pct, self.full_pct) / self.full_pct
 
     def observe(self, reading: BatteryReading, coverage_m: float, travel_m: float,
-                turn_units: float = 0.0) -> str | None:
+                turn_energy: float = 0.0) -> str | None:
         """Take a battery reading with the odometer (metres covered, metres in transit, the model
         units of the turns flown) at that time.
 
@@ -126,12 +126,12 @@ class EnergyEstimator:
         flag = None
         if prev is not None and prev.remaining_pct is not None:
             flag = self._check(prev.remaining_pct, reading.remaining_pct, coverage_m, travel_m)
-        mark = _Mark(reading.remaining_pct, coverage_m, travel_m, reading.t, turn_units)
+        mark = _Mark(reading.remaining_pct, coverage_m, travel_m, reading.t, turn_energy)
         if flag:
             self.flags.append(flag)
             self.trusted = False
             if "jump" in flag:  # keep the last good reading, at this odometer and time
-                self._prev = _Mark(prev.remaining_pct, coverage_m, travel_m, reading.t, turn_units)
+                self._prev = _Mark(prev.remaining_pct, coverage_m, travel_m, reading.t, turn_energy)
                 return flag
         elif prev is not None and reading.remaining_pct != prev.remaining_pct:
             self.trusted = True

@@ -6,14 +6,13 @@ command line, the tests and the benchmarks share them.
 """
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .planner.energy import EnergyModel
+from .planner.energy import EnergyModel, direction, turned
 from .planner.epsplus import EpsilonStarPlus, PlannerConfig, Step
 from .planner.grid import E
 from .planner.sensing import SimulatedSonar
@@ -113,15 +112,12 @@ def trajectory_dict(world: GridMap, energy: EnergyModel, result: RunResult) -> d
 
 
 def turns(cells: list[tuple[int, int]]) -> int:
-    """Heading changes along the path (zero-length steps ignored)."""
-    count, last = 0, None
+    """Heading changes along the path (zero-length steps ignored; the first move is no turn)."""
+    count, way = 0, None
     for a, b in zip(cells, cells[1:]):
-        if a == b:
-            continue
-        d = math.atan2(b[0] - a[0], b[1] - a[1])
-        if last is not None and abs((d - last + math.pi) % (2 * math.pi) - math.pi) > 1e-9:
+        if way is not None and turned(way, a, b):
             count += 1
-        last = d
+        way = direction(a, b) or way
     return count
 
 

@@ -89,9 +89,13 @@ class EnergyModel:
         }
 
 
+def direction(a: tuple[int, int], b: tuple[int, int]) -> tuple[float, float] | None:
+    """The unit vector of the move ``a`` -> ``b`` (None for a move of zero length)."""
+    d = math.dist(a, b)
+    return None if d == 0 else ((b[0] - a[0]) / d, (b[1] - a[1]) / d)
+
+
 def turned(heading: tuple[float, float], a: tuple[int, int], b: tuple[int, int]) -> bool:
     """Does the move ``a`` -> ``b`` leave ``heading`` (a unit vector)? A move of zero length does not."""
-    d = math.dist(a, b)
-    if d == 0:
-        return False
-    return abs((b[0] - a[0]) / d - heading[0]) + abs((b[1] - a[1]) / d - heading[1]) > 1e-9
+    way = direction(a, b)
+    return way is not None and abs(way[0] - heading[0]) + abs(way[1] - heading[1]) > 1e-9

@@ -32,7 +32,7 @@ import numpy as np
 from ..geometry import Cell
 from . import etm, wavefront
 from .config import _EPS, STRATEGIES, PlannerConfig, Step
-from .energy import turned
+from .energy import direction, turned
 from .grid import U, Grid
 from .knowledge import Knowledge
 from .lattice import HomeField, Lattice
@@ -180,8 +180,9 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
             cost = self.energy.turn(segment)
             self.turns, self.turn_energy = self.turns + 1, self.turn_energy + cost
             self.energy_left -= cost
-        if d > 0:
-            self.heading = self.moving = ((cell[0] - self.position[0]) / d, (cell[1] - self.position[1]) / d)
+        way = direction(self.position, cell)
+        if way is not None:
+            self.heading = self.moving = way
         metres = d * self.config.cell_m
         self.energy_left -= self.energy.cost(metres, segment)
         self.lengths[segment] += metres
