@@ -90,6 +90,7 @@ class EnergyEstimator:
     drain_per_s: float = 0.0       # model units per second the vehicle drains at least (a prior)
     min_rate_s: float = 30.0       # seconds of flight before the learned drain rate is used
     min_ratio_share: float = 0.1   # share of E0 the model must have spent this trip before the cost ratio counts
+    trip_drop_pct: float = 5.0     # a trip ends at a full reading only after the battery fell further than this
     _last: BatteryReading | None = None
     _last_odo: tuple[float, float] = (0.0, 0.0)
     _unchanged_since: tuple[float, float] = (0.0, 0.0)
@@ -205,9 +206,19 @@ class EnergyEstimator:
         self._span = _Span(self.units(full.pct) - self.units(mark.pct), spent, max(mark.t - full.t, 0.0))
 
     def _new_trip(self, mark: _Mark) -> None:
-        """A full reading: after a flight it starts a new trip, and the last is banked."""
+        """A full reading: after a flight that drew the battery down, it starts a new trip, and
+        the last is banked.
+
+        Back at full after a drop no bigger than ``trip_drop_pct`` is the gauge's noise, not a
+        charge: the trip goes on from its first full reading. On den312d a gauge hovering at
+        98-99 % (full is 99) while the vehicle left the dock banked six "trips" of a percent each
+        over a third of a metre: a cost ratio of 1.69 where the flight's was about 1.1, which
+        took a hundred units off the planner at once, and the first trip docked at 42 %.
+        """
         full = self._full
         if full is not None and abs(mark.coverage_m + mark.travel_m - full.coverage_m - full.travel_m) >= 0.5:
+            if self._low > self.full_pct - self.trip_drop_pct:
+                return
             self._banked = self._banked + self._span
             self._span = _Span()
         self._full, self._low = mark, mark.pct

@@ -147,6 +147,20 @@ def test_whole_trips_teach_the_cost_not_a_noisy_reading_on_the_charger():
     assert 1.15 < est.cost_ratio() < 1.3
 
 
+def test_a_gauge_that_hovers_at_full_as_the_vehicle_sets_off_is_one_trip():
+    """Full is 99 %: a gauge that reads 98, 99, 98, 99 ... over the first metres of a trip is
+    noise, not six charges. Taken for trips, each "cost" a percent for a third of a metre, and
+    the ratio came out 1.69 where the flight's was 1.1 (den312d: the first trip docked at 42 %)."""
+    est = EnergyEstimator(EnergyModel(capacity=320.0, coverage_per_m=1.0), full_pct=99.0)
+    percent = 320.0 / 99.0  # model units in a percent of the battery (full is 99 %)
+    est.observe(reading(99.0, t=0.0), 0.0, 0.0)
+    for k in range(1, 13):  # a third of a metre a reading, the gauge toggling between 98 and 99
+        est.observe(reading(98.0 if k % 2 else 99.0, t=float(k)), k / 3, 0.0)
+    for m in range(5, 121):  # then 115 m more, each metre costing 1.1 units
+        est.observe(reading(float(round(99.0 - 1.1 * m / percent)), t=float(m + 10)), float(m), 0.0)
+    assert abs(est.cost_ratio() - 1.1) < 0.05
+
+
 class _Planner:
     """What the gauge sees of the planner: its trip, its energy, its margin."""
 
