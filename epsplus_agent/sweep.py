@@ -132,7 +132,24 @@ def _classify(origin, bearings, distances, max_range: float, tolerance: float):
     hit_index = np.where(count == 1, np.argmax(near, axis=1), last_valid)
     has_hit = echo & (count <= 1)
     ray = np.arange(len(d))
-    return rows, cols, seen, has_hit, rows[ray, hit_index], cols[ray, hit_index], count == 1
+    clipped = _clipped_before(valid, chord, hit_index, 2 * tolerance)
+    return rows, cols, seen, has_hit, rows[ray, hit_index], cols[ray, hit_index], count == 1, clipped
+
+
+def _clipped_before(valid: np.ndarray, chord: np.ndarray, hit_index: np.ndarray, short: float) -> np.ndarray:
+    """Per ray: did it cross the cell before the one it blames for less than ``short``?
+
+    Then it only clipped that cell's corner, and its echo, a little range noise further on,
+    may as well have come from that cell: which of the two echoed cannot be told. A beam that
+    hit a wall a centimetre or two from the corner where it meets another diagonally ended in
+    the free cell tucked between them, which no beam from that side passes through: two such
+    echoes walled the cell (27, 3) of random-32 for good, and it was never covered. (The
+    vehicle's own cell is never the one that echoed: it is there.)
+    """
+    before = valid & (np.arange(valid.shape[1])[None, :] < hit_index[:, None])
+    before[:, 0] = False
+    prev = valid.shape[1] - 1 - np.argmax(before[:, ::-1], axis=1)
+    return before.any(axis=1) & (chord[np.arange(len(prev)), prev] < short)
 
 
 def sweep_cells(origin: tuple[float, float], bearings, distances, max_range: float,
@@ -145,7 +162,8 @@ def sweep_cells(origin: tuple[float, float], bearings, distances, max_range: flo
     make the echo ambiguous and claim no obstacle. Right for exact readings (the offline
     harness); noisy ones are weighed against each other with :func:`sweep_evidence`.
     """
-    rows, cols, seen, has_hit, hr, hc, _consistent = _classify(origin, bearings, distances, max_range, tolerance)
+    rows, cols, seen, has_hit, hr, hc, _consistent, _clipped = _classify(origin, bearings, distances, max_range,
+                                                                         tolerance)
     hits = set(zip(hr[has_hit].tolist(), hc[has_hit].tolist()))
     free = set(zip(rows[seen].tolist(), cols[seen].tolist())) - hits
     return free, hits
@@ -158,9 +176,11 @@ def sweep_evidence(origin: tuple[float, float], bearings, distances, max_range: 
     A ray passes each cell it entered more than ``tolerance`` before its echo (every cell it
     crossed, if it saw nothing), except the one it blames; it blames the cell entered at the one
     crossing within ``tolerance`` of the echo (weight 1), or else, a stray echo, the cell at
-    ``distance + tolerance`` (weight ``stray_weight``); an ambiguous echo blames nothing.
+    ``distance + tolerance`` (weight ``stray_weight``); an ambiguous echo blames nothing, and
+    nor does one whose ray only clipped the cell before it (:func:`_clipped_before`).
     """
-    rows, cols, seen, has_hit, hr, hc, consistent = _classify(origin, bearings, distances, max_range, tolerance)
+    rows, cols, seen, has_hit, hr, hc, consistent, clipped = _classify(origin, bearings, distances, max_range, tolerance)
+    has_hit &= ~(consistent & clipped)
     # a ray does not pass the cell its echo came from (a stray echo's cell is entered before d - tolerance)
     seen &= ~(has_hit[:, None] & (rows == hr[:, None]) & (cols == hc[:, None]))
     blames: dict = {}

@@ -6,7 +6,7 @@ import numpy as np
 from epsplus_agent.evidence import Evidence
 from epsplus_agent.geometry import GridFrame
 from epsplus_agent.sonar import sweep_counts
-from epsplus_agent.sweep import cast_rays
+from epsplus_agent.sweep import cast_rays, sweep_evidence
 from epsplus_agent.telemetry import Pose, RangeReading
 
 
@@ -60,6 +60,24 @@ def test_a_doorway_swept_again_and_again_stays_open_and_its_posts_are_walls():
     assert (4, 4) in free and (4, 4) not in walls
     assert {(4, 3), (4, 5)} <= walls
     assert not walls - {tuple(c) for c in np.argwhere(blocked)}, "a free cell was called a wall"
+
+
+def test_a_cell_tucked_between_two_diagonal_walls_is_not_walled_by_echoes_from_their_corner():
+    """Walls west and south of a free cell, swept from across the corner where they meet: a
+    beam that hits a wall a centimetre or two from that corner ends, with a little more range,
+    just inside the free cell, and no beam from that side passes through it. Two such echoes
+    (random-32 seed 1, moved here: vehicle, bearing, range as recorded) walled its cell (27, 3)
+    for good. A beam that hits the middle of a face still blames that wall."""
+    blocked = np.zeros((13, 13), dtype=bool)
+    blocked[6, 5] = blocked[7, 6] = True                    # (6, 6) is free, walled west and south
+    ev = Evidence(blocked.shape)
+    grazing = [((5.488, 8.059), 26.2, 1.21), ((4.494, 8.386), 46.3, 2.06)]  # (x, y) grid units
+    for origin, bearing, distance in grazing:
+        sweep = sweep_evidence(origin, [bearing], [distance], 5.0, 0.05)
+        assert (6, 6) not in sweep.blames
+        assert (6, 6) not in ev.add(Counter(sweep.passes), Counter(sweep.blames)).obstacles
+    face = sweep_evidence((5.488, 8.059), [60.0], [0.59], 5.0, 0.05)  # the wall south of it, mid-face
+    assert face.blames == {(7, 6): 1.0}
 
 
 def test_a_restarted_agent_keeps_the_missions_evidence_through_its_state_file(tmp_path):

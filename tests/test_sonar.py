@@ -1,10 +1,12 @@
 """Range readings to planner cells: beams that disagree are weighed, so noise cannot wall off free water."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from epsplus_agent.geometry import GridFrame
+from epsplus_agent.geometry import GridFrame, ray_cells, segment_pieces
 from epsplus_agent.sonar import readings_to_cells
 from epsplus_agent.sweep import cast_rays, sweep_cells
 from epsplus_agent.telemetry import Pose, RangeReading
@@ -61,10 +63,21 @@ def test_echoes_that_outnumber_the_beams_through_a_cell_make_it_an_obstacle():
     assert (4, 6) in obs.obstacles and (4, 6) not in obs.free
 
 
+def clipped_corner(origin, bearing: float, distance: float, tolerance: float = 0.05) -> bool:
+    """Did the beam cross the cell before the one its echo blames for less than two tolerances
+    (not counting the vehicle's own cell)? Then either may have echoed: the agent blames neither."""
+    u = (math.sin(math.radians(bearing)), -math.cos(math.radians(bearing)))
+    reach = distance + tolerance
+    pieces = segment_pieces(origin, (origin[0] + u[0] * reach, origin[1] + u[1] * reach))
+    return len(pieces) > 2 and (pieces[-2][1] - pieces[-2][0]) * reach < 2 * tolerance
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.floats(-0.45, 0.45), st.floats(-0.45, 0.45))
 def test_exact_readings_give_what_the_offline_harness_sees(seed, north, east):
-    """Readings that agree (the map's own) are taken as they are: obstacle wins never had to decide."""
+    """Readings that agree (the map's own) are taken as they are: obstacle wins never had to decide.
+    Only an echo whose beam clipped the corner of the cell before blames nothing (see
+    :func:`sweep._clipped_before`): from the readings alone, either cell may have echoed."""
     rng = np.random.default_rng(seed)
     blocked = rng.random((14, 14)) < 0.25
     dock = (7, 7)
@@ -74,7 +87,12 @@ def test_exact_readings_give_what_the_offline_harness_sees(seed, north, east):
     origin = GridFrame(dock, 1.0).local_to_grid(north, east)
     free, hits = sweep_cells(origin, BEARINGS, d, 5.0, 0.05)
     inside = {(r, c) for r in range(14) for c in range(14)}
-    assert obs.obstacles == hits & inside and obs.free == free & inside
+    blamed = set()
+    for b, dist in zip(BEARINGS, d):
+        _seen, hit = ray_cells(origin, b, float(dist), 5.0, 0.05)
+        if hit is not None and not clipped_corner(origin, b, float(dist)):
+            blamed.add(hit)
+    assert obs.obstacles == hits & blamed & inside and obs.free == free & inside
     assert all(blocked[c] for c in obs.obstacles) and not any(blocked[c] for c in obs.free)
 
 
