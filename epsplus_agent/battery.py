@@ -213,7 +213,9 @@ class EnergyEstimator:
         charge: the trip goes on from its first full reading. On den312d a gauge hovering at
         98-99 % (full is 99) while the vehicle left the dock banked six "trips" of a percent each
         over a third of a metre: a cost ratio of 1.69 where the flight's was about 1.1, which
-        took a hundred units off the planner at once, and the first trip docked at 42 %.
+        took a hundred units off the planner at once, and the first trip docked at 42 %. (A trip
+        home from less than that, charged, runs on into the next: its metres are set against the
+        next one's drop, which errs cheap, and the ratio is never taken below 1.)
         """
         full = self._full
         if full is not None and abs(mark.coverage_m + mark.travel_m - full.coverage_m - full.travel_m) >= 0.5:
