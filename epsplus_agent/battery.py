@@ -91,6 +91,7 @@ class EnergyEstimator:
     min_rate_s: float = 30.0       # seconds of flight before the learned drain rate is used
     min_ratio_share: float = 0.1   # share of E0 the model must have spent this trip before the cost ratio counts
     trip_drop_pct: float = 5.0     # a trip ends at a full reading only after the battery fell further than this
+    reading_step_pct: float = 0.0  # a truncating gauge's step: a new low X means the charge just left X + step
     _last: BatteryReading | None = None
     _last_odo: tuple[float, float] = (0.0, 0.0)
     _unchanged_since: tuple[float, float] = (0.0, 0.0)
@@ -197,13 +198,20 @@ class EnergyEstimator:
         times the real one. Only a new low counts: a rise is noise or the charger, and a noisy
         drop on the charger once made a whole trip's cost look like 19 units. A gauge stuck at
         one value teaches nothing (it would teach that holding costs nothing).
+
+        A new low is taken as the moment the charge fell below it plus ``reading_step_pct``:
+        ArduPilot's gauge truncates, so a reading that first shows 81 % has just left 82 %.
+        Counted as 81, every span was a percent dearer than it was: 3 units over the 30 to 60
+        a trip has spent when its ratio starts to count (1.16 where the flight's was about 1.05
+        on paper scenario 2's first trip, kept by the leg lock-in: it docked at 21 %).
         """
         full = self._full
         if full is None or not self.trusted or mark.pct >= self._low:
             return
         self._low = mark.pct
         spent = mark.cost_since(full, self.model)
-        self._span = _Span(self.units(full.pct) - self.units(mark.pct), spent, max(mark.t - full.t, 0.0))
+        used = self.units(full.pct) - self.units(mark.pct + self.reading_step_pct)
+        self._span = _Span(max(used, 0.0), spent, max(mark.t - full.t, 0.0))
 
     def _new_trip(self, mark: _Mark) -> None:
         """A full reading: after a flight that drew the battery down, it starts a new trip, and

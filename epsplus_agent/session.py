@@ -86,7 +86,8 @@ def estimator(cfg: Config) -> EnergyEstimator:
     and the agent's reserve (kept in battery units, not scaled by the learned cost)."""
     e, v = flight_energy(cfg), cfg.vehicle
     return EnergyEstimator(e, full_pct=cfg.agent.full_pct,
-                           drain_per_s=drain_per_second(e, v.coverage_speed, v.transit_speed))
+                           drain_per_s=drain_per_second(e, v.coverage_speed, v.transit_speed),
+                           reading_step_pct=1.0)  # BATTERY_STATUS is a whole percent, and ArduPilot truncates
 
 
 class Progress:

@@ -161,6 +161,17 @@ def test_a_gauge_that_hovers_at_full_as_the_vehicle_sets_off_is_one_trip():
     assert abs(est.cost_ratio() - 1.1) < 0.05
 
 
+def test_a_truncating_gauge_does_not_make_the_first_metres_look_dearer():
+    """ArduPilot truncates the percentage: a reading that first shows 81 % has just left 82 %.
+    Counted from 81, forty metres at exactly the model's cost looked 8 % dearer."""
+    est = EnergyEstimator(EnergyModel(capacity=320.0, coverage_per_m=1.0), full_pct=99.0, reading_step_pct=1.0)
+    percent = 320.0 / 99.0  # model units in a percent of the battery (full is 99 %)
+    for k in range(401):  # 40 m in tenths, each metre costing exactly a unit, read truncated
+        m = k / 10
+        est.observe(reading(float(int(100.0 - m / percent)), t=float(k)), m, 0.0)
+    assert abs(est.cost_ratio() - 1.0) < 0.03
+
+
 class _Planner:
     """What the gauge sees of the planner: its trip, its energy, its margin."""
 
