@@ -210,8 +210,8 @@ class EnergyEstimator:
             return
         self._low = mark.pct
         spent = mark.cost_since(full, self.model)
-        used = self.units(full.pct) - self.units(mark.pct + self.reading_step_pct)
-        self._span = _Span(max(used, 0.0), spent, max(mark.t - full.t, 0.0))
+        used = self.units(full.pct) - self.units(mark.pct + self.reading_step_pct)  # full.pct is full: >= 0
+        self._span = _Span(used, spent, max(mark.t - full.t, 0.0))
 
     def _new_trip(self, mark: _Mark) -> None:
         """A full reading: after a flight that drew the battery down, it starts a new trip, and
