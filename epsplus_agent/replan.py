@@ -117,6 +117,8 @@ class Replanner:
             # dock, because it did not know of the cells seen on the way)
             self.legs.replace(leg[:len(old)], states[:len(old)])
             return
+        if self.out.flying() and self._in_flight().keeps_way_home(leg):
+            return  # another way home, from a cell the vehicle has left behind (InFlight.keeps_way_home)
         join = self._in_flight().join(old, leg) if self.out.flying() else None
         hold_from = None
         try:

@@ -199,6 +199,40 @@ class InFlight:
             return None, loadable
         return first.cell, loadable[1:] or [after]
 
+    # -- the way home -----------------------------------------------------------------------
+    def keeps_way_home(self, new: list[Step]) -> bool:
+        """Does a vehicle flying home fly on as it is, when the new plan is only another way home?
+
+        That is when the leg in flight and the new one are both nothing but the way to the dock,
+        the rest of the mission from where the vehicle is still keeps half the clearance of
+        everything known, and it is no longer than going back to the committed cell to take the
+        new way from there. A new way home is planned from the committed cell, the last planned
+        cell passed, which on a long transit the vehicle has left far behind: held, then sent
+        back to it, paper scenario 1 seed 14 flew 12 m back and 12 m home again and docked at
+        7 % (7.5 % true) under a 10 % reserve, for a way home no shorter than the one it flew.
+        """
+        dock = self.frame.dock
+        if not self.leg or not new or self.leg[-1].cell != dock or new[-1].cell != dock:
+            return False
+        if any(s.segment != "retreat" for s in self.leg + new):
+            return False
+        ahead = self.ahead()
+        if not ahead:
+            return False
+        wps = self.mission.waypoints
+        cells = [wps[q].cell for q in ahead]
+        if cells[-1] != dock or not self.clear_from_here(cells[0]):
+            return False
+        if not all(self.clear(cell_centre(a), b, share=0.5) for a, b in zip(cells, cells[1:])):
+            return False
+        here = (self.pose.north, self.pose.east)
+        return self._way(here, cells) <= self._way(here, [self.committed] + [s.cell for s in new])
+
+    def _way(self, start: tuple[float, float], cells: list[Cell]) -> float:
+        """Metres from ``start`` (local) through the centres of ``cells`` in turn."""
+        points = [start] + [self.frame.cell_to_local(c) for c in cells]
+        return sum(math.dist(a, b) for a, b in zip(points, points[1:]))
+
     # -- holds ------------------------------------------------------------------------------
     def hold_mission(self, spec: MissionSpec) -> tuple[Mission | None, str]:
         """The mission in flight with waits at two waypoints ahead, or None and why (use GUIDED).

@@ -336,3 +336,27 @@ def test_committed_steps_pay_for_their_turns_in_the_agents_energy_account():
     metres = sum(np.hypot(*m) for m in moves)
     assert abs(stats.energy_model_used - (metres + 0.5 * turns)) < 1e-9
     assert abs(legs.planner.energy_left - (200.0 - stats.energy_model_used)) < 1e-9
+
+
+def test_a_vehicle_on_its_way_home_flies_on_rather_than_back_to_the_cell_it_left():
+    """Committed at (2, 7), the vehicle flies home by (6, 4) and is 60 % of the way there when a
+    new way home is planned, straight from (2, 7). Flying on is 7 m; back to (2, 7) and the new
+    way is 12.9 m: it flies on, unless the old way is no longer clear or the new plan covers."""
+    def flight(old_cells, new, t, blocked=None):
+        leg = [Step(c, "retreat", 40.0, False) for c in old_cells]
+        m = build_mission(SPEC, [Waypoint(c, "retreat", step=1 + i) for i, c in enumerate(old_cells)], [],
+                          first_seq=2)
+        a, b = np.array(FRAME.cell_to_local((2, 7))), np.array(FRAME.cell_to_local(old_cells[0]))
+        north, east = a + t * (b - a)
+        grid = np.zeros((10, 10), dtype=bool) if blocked is None else blocked
+        return InFlight(m, 2, Pose(10.0, float(north), float(east), 2.0, 0.6), (2, 7), leg, FRAME, grid, OPTS,
+                        VehicleOptions(), 1.0, 1.0, 1).keeps_way_home(new)
+
+    home = [Step((9, 0), "retreat", 30.0, False)]
+    assert flight([(6, 4), (9, 0)], home, 0.6)
+    wall = np.zeros((10, 10), dtype=bool)
+    wall[7:9, 2:4] = True  # seen across the old way on from (6, 4)
+    assert not flight([(6, 4), (9, 0)], home, 0.6, wall)
+    assert not flight([(6, 4), (9, 0)], [Step((3, 6), "coverage", 35.0, True)] + home, 0.6)
+    # just off the committed cell, on a way home round by (2, 1): back and the new way is shorter
+    assert not flight([(2, 1), (9, 0)], home, 0.2)
