@@ -18,6 +18,7 @@ from .geometry import Cell, GridFrame
 from .options import AgentOptions, RunStats
 from .perception import Perception, pose_list
 from .planner.epsplus import EpsilonStarPlus, Step
+from .planner.visibility import path_length
 
 
 NEAR_MISS_M = 1.0  # a planned cell the track came this near is passed, if the vehicle went on along the plan
@@ -105,7 +106,7 @@ class Legs:
         cost += max(base.turn_energy - self.planner.turn_energy, 0.0)
         there = self.planner.energy_left - cost
         home = base.home_path(base.position)
-        home_cost = (model.cost(_length(home) * self.frame.cell_m, "retreat")
+        home_cost = (model.cost(path_length(home) * self.frame.cell_m, "retreat")
                      + model.turns(max(len(home) - 1, 0), "retreat"))
         if there < home_cost:
             return None
@@ -262,7 +263,3 @@ class Legs:
         """Has the vehicle started on the mission's fail-safe tail while the leg still has steps?"""
         return (tail_start is not None and seq is not None and seq >= tail_start
                 and bool(self.steps) and self.steps[-1].cell != self.frame.dock)
-
-
-def _length(cells: list[Cell]) -> float:
-    return sum(math.dist(a, b) for a, b in zip(cells, cells[1:]))

@@ -117,9 +117,10 @@ class Replanner:
             # dock, because it did not know of the cells seen on the way)
             self.legs.replace(leg[:len(old)], states[:len(old)])
             return
-        if self.out.flying() and self._in_flight().keeps_way_home(leg):
+        flight = self._in_flight() if self.out.flying() else None
+        if flight is not None and flight.keeps_way_home(leg):
             return  # another way home, from a cell the vehicle has left behind (InFlight.keeps_way_home)
-        join = self._in_flight().join(old, leg) if self.out.flying() else None
+        join = flight.join(old, leg) if flight is not None else None
         hold_from = None
         try:
             if join is None and self.link.mode == AUTO and self.link.armed:

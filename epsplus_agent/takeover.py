@@ -25,6 +25,7 @@ from .geometry import Cell, GridFrame, cell_centre
 from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, with_holds
 from .options import AgentOptions
 from .planner.epsplus import Step
+from .planner.visibility import path_length
 from .telemetry import Pose
 
 
@@ -225,13 +226,10 @@ class InFlight:
             return False
         if not all(self.clear(cell_centre(a), b, share=0.5) for a, b in zip(cells, cells[1:])):
             return False
-        here = (self.pose.north, self.pose.east)
-        return self._way(here, cells) <= self._way(here, [self.committed] + [s.cell for s in new])
-
-    def _way(self, start: tuple[float, float], cells: list[Cell]) -> float:
-        """Metres from ``start`` (local) through the centres of ``cells`` in turn."""
-        points = [start] + [self.frame.cell_to_local(c) for c in cells]
-        return sum(math.dist(a, b) for a, b in zip(points, points[1:]))
+        here = self.frame.local_to_grid(self.pose.north, self.pose.east)
+        on = [here] + [cell_centre(c) for c in cells]
+        back = [here] + [cell_centre(c) for c in [self.committed] + [s.cell for s in new]]
+        return path_length(on) <= path_length(back)
 
     # -- holds ------------------------------------------------------------------------------
     def hold_mission(self, spec: MissionSpec) -> tuple[Mission | None, str]:
