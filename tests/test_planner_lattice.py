@@ -8,7 +8,8 @@ from hypothesis import given, settings, strategies as st
 
 from epsplus_agent.clearance import clearance
 from epsplus_agent.geometry import cell_centre
-from epsplus_agent.planner.lattice import SQRT2, HomeField, Lattice, astar, nearest
+from epsplus_agent.planner.lattice import SQRT2, HomeField, Lattice
+from epsplus_agent.planner.search import astar, nearest
 from epsplus_agent.planner.segments import pull_taut, segment_clear, touched_cells
 from epsplus_agent.planner.visibility import path_length
 

@@ -289,7 +289,7 @@ def test_the_mission_in_force_follows_partial_writes_and_read_backs_from_an_item
     """The plot colours a track by the speed the mission in force commands: after a partial
     write (the agent's missions in flight) and a read-back of only the items written, the
     mission in force is the old one with those items replaced."""
-    from epsplus_agent.replay import _Missions
+    from epsplus_agent.replay_reader import Missions
 
     m = mav.MAVLink(None, srcSystem=240, srcComponent=191)
 
@@ -302,7 +302,7 @@ def test_the_mission_in_force_follows_partial_writes_and_read_backs_from_an_item
         for msg in [start, *items, m.mission_ack_encode(1, 1, mav.MAV_MISSION_ACCEPTED, 0)]:
             missions.feed(msg)
 
-    missions = _Missions()
+    missions = Missions()
     transfer(m.mission_count_encode(1, 1, 5, 0), [item(0), item(1, 0.5), item(2), item(3), item(4)], missions)
     missions.feed(m.mission_current_encode(4))
     assert missions.commanded_speed() == 0.5

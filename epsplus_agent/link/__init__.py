@@ -1,6 +1,7 @@
 """The agent's MAVLink layer: one asyncio connection to the vehicle and the mission micro-service."""
 
-from epsplus_agent.link.connection import LinkStats, MavConnection
+from epsplus_agent.link.connection import MavConnection
+from epsplus_agent.link.stats import LinkStats
 from epsplus_agent.link.dialect import mavlink, mode_number
 from epsplus_agent.link.endpoints import parse_connection_string
 from epsplus_agent.link.errors import CommandError, LinkError

@@ -16,19 +16,18 @@ import contextlib
 import logging
 import math
 import os
-from collections import Counter
-from dataclasses import dataclass, field
-from typing import Callable, Iterable, Iterator
+from typing import Callable
 
 from epsplus_agent import clock
 from epsplus_agent.errors import UserError
 from epsplus_agent.link.commands import Commands
 from epsplus_agent.link.dialect import mavlink
-from epsplus_agent.link.queues import next_message
 from epsplus_agent.link.endpoints import ConnSpec, open_master, parse_connection_string
 from epsplus_agent.link.errors import LinkError
 from epsplus_agent.link.signing_keys import SignedLink, SigningTimestampStore, load_signing_key
+from epsplus_agent.link.stats import LinkStats
 from epsplus_agent.link.stream import StreamLink
+from epsplus_agent.link.subscriptions import Subscriptions
 from epsplus_agent.link.validate import invalid_reason
 
 _log = logging.getLogger(__name__)
@@ -37,34 +36,12 @@ GCS_SYSTEM_ID = 255
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 
 
-@dataclass
-class LinkStats:
-    """Counters a test or an operator reads to see what the link did and what it refused."""
-
-    received: int = 0  # delivered to subscribers
-    sent: int = 0
-    dropped_foreign: int = 0  # from a system id other than the vehicle's
-    bad_frames: int = 0  # bad CRC, bad length, garbage between frames
-    bad_bytes: int = 0  # bytes those bad frames held (unlike their count, independent of read sizes)
-    unknown_messages: int = 0  # well-formed frames with an id this dialect lacks
-    signature_rejected: int = 0  # unsigned (when required) or wrongly signed
-    invalid_fields: int = 0  # refused by a validator (NaN, out of range, ...)
-    queue_overflows: int = 0  # a slow subscriber lost its oldest message
-    vehicle_heartbeats: int = 0
-    # every drop above, by reason: "bad frame", "bad signature", "unknown message id",
-    # "foreign system", and each validator's reason (e.g. "LOCAL_POSITION_NED: non-finite x")
-    dropped_reasons: Counter = field(default_factory=Counter)
-
-    def drop(self, reason: str) -> None:
-        self.dropped_reasons[reason] += 1
-
-
 # ---------------------------------------------------------------- the connection
 
 Validator = Callable[[object], "str | None"]
 
 
-class MavConnection(Commands, StreamLink, SignedLink):
+class MavConnection(Commands, StreamLink, SignedLink, Subscriptions):
     """One MAVLink 2 link to one vehicle (system ``target_system``), driven by the event loop."""
 
     def __init__(self, master, spec: ConnSpec, *, source_system: int, source_component: int,
@@ -192,40 +169,6 @@ class MavConnection(Commands, StreamLink, SignedLink):
         """Send neutral MANUAL_CONTROL at the heartbeat rate (keeps FS_PILOT_INPUT quiet)."""
         self._manual_control = enabled
 
-    # ---- subscriptions
-
-    def subscribe(self, msg_type: str | Iterable[str] | None = None, maxsize: int = 1000) -> asyncio.Queue:
-        """A queue that receives every accepted message of these types (None: every type)."""
-        queue: asyncio.Queue = asyncio.Queue(maxsize)
-        for key in _type_keys(msg_type):
-            self._subs.setdefault(key, []).append(queue)
-        return queue
-
-    def unsubscribe(self, queue: asyncio.Queue) -> None:
-        for key in list(self._subs):
-            self._subs[key] = [q for q in self._subs[key] if q is not queue]
-            if not self._subs[key]:
-                del self._subs[key]
-
-    @contextlib.contextmanager
-    def subscription(self, msg_type: str | Iterable[str] | None = None) -> Iterator[asyncio.Queue]:
-        queue = self.subscribe(msg_type)
-        try:
-            yield queue
-        finally:
-            self.unsubscribe(queue)
-
-    async def recv_match(self, msg_type: str | Iterable[str] | None = None,
-                         condition: Callable[[object], bool] | None = None,
-                         timeout: float | None = None):
-        """The next message of these types satisfying ``condition``, or None after ``timeout``."""
-        with self.subscription(msg_type) as queue:
-            deadline = None if timeout is None else clock.now() + timeout
-            while True:
-                msg = await next_message(queue, deadline)
-                if msg is None or condition is None or condition(msg):
-                    return msg
-
     async def wait_heartbeat(self, timeout: float = 10.0):
         """Wait for the vehicle's HEARTBEAT; a clear LinkError if none comes."""
         if self.vehicle_alive and self.last_heartbeat is not None:
@@ -344,14 +287,6 @@ class MavConnection(Commands, StreamLink, SignedLink):
                 return reason
         return None
 
-    def _deliver(self, mtype: str, msg) -> None:
-        for key in (mtype, None):
-            for queue in self._subs.get(key, ()):
-                if queue.full():
-                    queue.get_nowait()
-                    self.stats.queue_overflows += 1
-                queue.put_nowait(msg)
-
     def _is_vehicle_heartbeat(self, msg) -> bool:
         return (msg.get_srcSystem() == self.target_system and msg.get_srcComponent() == self.target_component
                 and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID)
@@ -382,8 +317,3 @@ class MavConnection(Commands, StreamLink, SignedLink):
             if ticks % 10 == 0:
                 self._save_signing_timestamp()
 
-
-def _type_keys(msg_type: str | Iterable[str] | None) -> list[str | None]:
-    if msg_type is None or isinstance(msg_type, str):
-        return [msg_type]
-    return list(msg_type)

@@ -12,7 +12,8 @@ import numpy as np
 
 from ..geometry import Cell
 from .grid import E, O, U
-from .lattice import HomeField, astar
+from .lattice import HomeField
+from .search import astar
 from .segments import pull_taut
 
 

@@ -28,7 +28,8 @@ from __future__ import annotations
 
 from ..geometry import Cell
 from .grid import Grid
-from .lattice import HomeField, Lattice, nearest
+from .lattice import HomeField, Lattice
+from .search import nearest
 from .segments import pull_taut
 
 _ORTH = ((-1, 0), (1, 0), (0, -1), (0, 1))
