@@ -213,9 +213,14 @@ class Telemetry:
     def yaw_at(self, t: float) -> float | None:
         """Heading at vehicle time ``t``, interpolated the short way round.
 
-        None if unknown, or if the vehicle was turning faster than ``max_turn_rate_dps``: at
-        5 Hz attitude a fast turn cannot be interpolated to better than several degrees, and
-        a beam 5 m long that is 10° off lands a whole cell to the side.
+        None if unknown, or if the vehicle was turning faster than ``max_turn_rate_dps`` unless
+        it turned steadily: at 5 Hz attitude a turn that starts, stops or changes pace between
+        two samples cannot be interpolated to better than several degrees, and a beam 5 m long
+        that is 10° off lands a whole cell to the side. A steady turn (both samples report the
+        same rate, within a degree over the interval, and the heading moved by what that rate
+        says) is a straight line in time, so the interpolation is good to that degree; dropping
+        those sweeps too had lost one in six, the ones round every corner, where the next lane
+        is chosen.
         """
         ys = self._yaws
         times = [y[0] for y in ys]
@@ -228,14 +233,17 @@ class Telemetry:
             return None
         else:
             lo, hi = ys[i - 1], ys[i]
-        turned = abs((hi[1] - lo[1] + 180.0) % 360.0 - 180.0)
-        if max(abs(lo[2]), abs(hi[2])) > self.max_turn_rate_dps or \
-                turned > self.max_turn_rate_dps * (hi[0] - lo[0]) + 1.0:
+        dt = hi[0] - lo[0]
+        signed = (hi[1] - lo[1] + 180.0) % 360.0 - 180.0
+        turned = abs(signed)
+        steady = abs(hi[2] - lo[2]) * dt <= 1.0 and abs(signed - 0.5 * (lo[2] + hi[2]) * dt) <= 1.0
+        if not steady and (max(abs(lo[2]), abs(hi[2])) > self.max_turn_rate_dps or
+                           turned > self.max_turn_rate_dps * dt + 1.0):
             # turning at either sample, or a turn begun and ended between them
             self.dropped["sweep taken while turning"] += 1
             return None
-        w = 0.0 if hi[0] == lo[0] else (t - lo[0]) / (hi[0] - lo[0])
-        return (lo[1] + w * ((hi[1] - lo[1] + 180.0) % 360.0 - 180.0)) % 360.0
+        w = 0.0 if dt == 0 else (t - lo[0]) / dt
+        return (lo[1] + w * signed) % 360.0
 
     def placeable(self, reading: RangeReading) -> bool:
         """Has the pose (and heading) of the reading's instant arrived, so it can be interpolated?"""

@@ -56,6 +56,28 @@ def test_sweep_during_a_turn_is_refused():
     assert tel.dropped["sweep taken while turning"] == 1
 
 
+def test_a_sweep_in_a_steady_turn_is_placed_at_the_heading_between_the_samples():
+    """A vehicle turning at a steady rate (both samples report it, and the heading moved by just
+    that much) has a known heading between them: those sweeps are kept (on the paper's map,
+    dropping them lost an eighth of all sweeps, the ones around every corner). A turn that
+    starts or stops between the samples is not steady, and its sweeps are refused."""
+    tel = Telemetry()
+    for msg in (local(0, 0, 0), attitude(0, 10, 45), local(200, 0, 0), attitude(200, 19, 45)):
+        tel.ingest(msg)
+    readings = tel.ingest(sweep(0.1))
+    _pose, bearing = tel.place(readings[0])
+    assert abs(bearing - (14.5 + readings[0].bearing_deg) % 360) < 1e-6
+    assert not tel.dropped["sweep taken while turning"]
+    for start in (attitude(1000, 0, 0), attitude(1000, 0, 45)):
+        tel = Telemetry()
+        end = attitude(1200, 5, 45) if start.yawspeed == 0 else attitude(1200, 30, 45)
+        for msg in (local(1000, 0, 0), start, local(1200, 0, 0), end):
+            tel.ingest(msg)  # a turn begun between the samples; a heading that moved more than the rate says
+        readings = tel.ingest(sweep(1.1))
+        assert tel.place(readings[0]) is None
+        assert tel.dropped["sweep taken while turning"] == 1
+
+
 def test_non_finite_position_and_impossible_battery_are_dropped():
     tel = Telemetry()
     tel.ingest(local(0, float("nan"), 0.0))
