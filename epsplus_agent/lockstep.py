@@ -10,9 +10,10 @@ than the vehicle can fly, and the same inputs give the same run, byte for byte, 
 the machine is doing:
 
 * **Bytes in flight** (:mod:`loopback`). Agent and emulator talk real MAVLink over real loopback
-  TCP sockets, both ends in this process. Before the clock may move, every TCP socket the loop watches must have
-  had all it sent received by its peer (TCP_INFO ``bytes_sent`` = the peer's ``bytes_received``)
-  and nothing left unread; otherwise the loop waits, in real time, for the kernel to deliver.
+  TCP sockets, both ends in this process. Before the clock may move, every TCP socket the loop
+  watches must have had all it sent received by its peer (TCP_INFO ``bytes_sent`` = the peer's
+  ``bytes_received``) and nothing left unread; otherwise the loop waits, in real time, for the
+  kernel to deliver.
   Only a send puts bytes in flight, so while a virtual-time loop is open ``socket.socket``'s
   send methods count their calls, and the loop looks (two TCP_INFO reads a pair, on every turn:
   a tenth of a simulation's time) only when something was sent, or a descriptor came or went,

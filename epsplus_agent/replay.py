@@ -201,4 +201,3 @@ def replay_tlog(path: str | os.PathLike, cell_m: float = 1.0, tolerance_m: float
         raise UserError(f"{path} is not a tlog of a vehicle run: no LOCAL_POSITION_NED or "
                         f"GLOBAL_POSITION_INT in it")
     return build(run, runs)
-

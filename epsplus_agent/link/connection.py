@@ -316,4 +316,3 @@ class MavConnection(Commands, StreamLink, SignedLink, Subscriptions):
                 self.tlog.flush()
             if ticks % 10 == 0:
                 self._save_signing_timestamp()
-

@@ -181,4 +181,3 @@ class MissionClient:
         if not self.conn.vehicle_alive:
             raise MissionError(f"mission {what} failed: no heartbeat from the vehicle for "
                                f"{self.conn.seconds_since_heartbeat:.1f} s")
-
