@@ -3,7 +3,8 @@
 A body-frame sweep needs the heading of its instant, interpolated between two ATTITUDE samples
 at the 5 Hz the agent asks for. ``Telemetry.yaw_at`` keeps the sweeps of a steady turn and
 refuses the rest; here SITL flies two corners with ATTITUDE at 50 Hz, the agent's telemetry is
-fed every tenth sample, and each sample in between is the truth its interpolation must meet.
+fed one sample each fifth of a second, and each sample in between is the truth its
+interpolation must meet.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from epsplus_agent.telemetry import Telemetry
 from test_conformance_sitl import Client, Observations, _boot, _early_upload, _mission
 
 CORNERS = [(6, 0), (6, 6), (0, 6)]  # north, east (m) from the start: two right-angle turns
-TRUTH_HZ, AGENT_EVERY = 50, 10      # ATTITUDE at 50 Hz; the agent's 5 Hz is every tenth sample
+TRUTH_HZ, AGENT_HZ = 50, 5          # ATTITUDE at 50 Hz as the truth; the agent asks for 5 Hz
 
 
 def _fly(conn: str) -> list:
@@ -44,17 +45,30 @@ def _fly(conn: str) -> list:
     return out
 
 
+def _agent_samples(attitude: list) -> list[int]:
+    """Indices of the samples the agent would have had at its 5 Hz: the first at or after each
+    fifth of a second (by the vehicle's clock, so a sample the link dropped moves nothing)."""
+    picked, due = [], None
+    for i, m in enumerate(attitude):
+        if due is None or m.time_boot_ms >= due:
+            picked.append(i)
+            due = m.time_boot_ms + 1000 // AGENT_HZ
+    return picked
+
+
 @pytest.mark.sitl
 def test_sweeps_kept_in_a_turn_on_real_ardusub_are_placed_within_a_degree(sitl_factory):
     attitude = _fly(sitl_factory().conn)
-    assert len(attitude) > 20 * TRUTH_HZ, "ATTITUDE did not come at the rate asked for"
+    gaps = sorted(b.time_boot_ms - a.time_boot_ms for a, b in zip(attitude, attitude[1:]))
+    assert gaps and gaps[len(gaps) // 2] <= 1500 / TRUTH_HZ, "ATTITUDE did not come at the rate asked for"
     tel = Telemetry()
     placed = refused = 0
     errors = []
-    for k in range(0, len(attitude) - AGENT_EVERY, AGENT_EVERY):
-        tel.ingest(attitude[k])
-        tel.ingest(attitude[k + AGENT_EVERY])  # the next 5 Hz sample: the instants between can be placed
-        for truth in attitude[k + 1:k + AGENT_EVERY]:
+    picked = _agent_samples(attitude)
+    for a, b in zip(picked, picked[1:]):
+        tel.ingest(attitude[a])
+        tel.ingest(attitude[b])  # the next of the agent's samples: the instants between can be placed
+        for truth in attitude[a + 1:b]:
             if abs(math.degrees(truth.yawspeed)) <= tel.max_turn_rate_dps:
                 continue  # not turning: placed before this change too
             yaw = tel.yaw_at(truth.time_boot_ms / 1000.0)
