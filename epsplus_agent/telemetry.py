@@ -21,6 +21,7 @@ _HORIZONTAL = {getattr(mavlink, f"MAV_SENSOR_ROTATION_YAW_{a}"): float(a) for a 
 _HORIZONTAL[mavlink.MAV_SENSOR_ROTATION_NONE] = 0.0
 _DOWNWARD = mavlink.MAV_SENSOR_ROTATION_PITCH_270
 HELD_M = 0.05  # how far the vehicle may have moved for its first known pose to stand for an earlier reading
+_HEADING_SLACK_DEG = 1.0  # a heading interpolated between two ATTITUDE samples is trusted to this
 
 
 @dataclass(frozen=True)
@@ -236,9 +237,10 @@ class Telemetry:
         dt = hi[0] - lo[0]
         signed = (hi[1] - lo[1] + 180.0) % 360.0 - 180.0
         turned = abs(signed)
-        steady = abs(hi[2] - lo[2]) * dt <= 1.0 and abs(signed - 0.5 * (lo[2] + hi[2]) * dt) <= 1.0
+        steady = (abs(hi[2] - lo[2]) * dt <= _HEADING_SLACK_DEG
+                  and abs(signed - 0.5 * (lo[2] + hi[2]) * dt) <= _HEADING_SLACK_DEG)
         if not steady and (max(abs(lo[2]), abs(hi[2])) > self.max_turn_rate_dps or
-                           turned > self.max_turn_rate_dps * dt + 1.0):
+                           turned > self.max_turn_rate_dps * dt + _HEADING_SLACK_DEG):
             # turning at either sample, or a turn begun and ended between them
             self.dropped["sweep taken while turning"] += 1
             return None

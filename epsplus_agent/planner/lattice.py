@@ -35,7 +35,7 @@ from .segments import pull_taut, walk
 
 SQRT2 = math.sqrt(2.0)
 _INF = math.inf
-_TOL = 1e-9
+TOL = 1e-9  # distances closer than this are equal (searches over the lattice compare with it too)
 
 
 class Lattice:
@@ -144,7 +144,7 @@ class HomeField:
     def _pull(self, i: int) -> bool:
         """Lower d[i] through its neighbours; True if it fell."""
         d, n1, n2, free = self.d, self.n1, self.n2, self.lat.free
-        best, a_best, b_best = d[i] - _TOL, 0, 0
+        best, a_best, b_best = d[i] - TOL, 0, 0
         found = False
         for o in self.lat.orth:
             j = i + o
@@ -170,19 +170,19 @@ class HomeField:
         heapq.heapify(heap)
         while heap:
             di, i = pop(heap)
-            if di > d[i] + _TOL:
+            if di > d[i] + TOL:
                 continue
             a0, b0 = n1[i], n2[i]
             v = (a0 + 1) + b0 * SQRT2
             for o in orth:
                 j = i + o
-                if free[j] and v < d[j] - _TOL:
+                if free[j] and v < d[j] - TOL:
                     d[j], n1[j], n2[j] = v, a0 + 1, b0
                     push(heap, (v, j))
             v = a0 + (b0 + 1) * SQRT2
             for o, s1, s2 in diag:
                 j = i + o
-                if free[j] and v < d[j] - _TOL and free[i + s1] and free[i + s2]:
+                if free[j] and v < d[j] - TOL and free[i + s1] and free[i + s2]:
                     d[j], n1[j], n2[j] = v, a0, b0 + 1
                     push(heap, (v, j))
 

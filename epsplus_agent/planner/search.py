@@ -14,10 +14,9 @@ from typing import Callable
 import numpy as np
 
 from ..geometry import Cell
-from .lattice import SQRT2, HomeField, Lattice, descend
+from .lattice import SQRT2, TOL, HomeField, Lattice, descend
 
 _INF = math.inf
-_TOL = 1e-9
 
 
 def nearest(lat: Lattice, start: Cell, goals: np.ndarray, rank: Callable[[int], float],
@@ -66,14 +65,14 @@ def _improved(lat: Lattice, i: int, dist: dict, counts: dict, done: set):
         j = i + o
         if free[j] and j not in done:
             v = (a0 + 1) + b0 * SQRT2
-            if v < dist.get(j, _INF) - _TOL:
+            if v < dist.get(j, _INF) - TOL:
                 dist[j], counts[j] = v, (a0 + 1, b0)
                 yield j, v
     for o, s1, s2 in lat.diag:
         j = i + o
         if free[j] and free[i + s1] and free[i + s2] and j not in done:
             v = a0 + (b0 + 1) * SQRT2
-            if v < dist.get(j, _INF) - _TOL:
+            if v < dist.get(j, _INF) - TOL:
                 dist[j], counts[j] = v, (a0, b0 + 1)
                 yield j, v
 
