@@ -103,10 +103,10 @@ def test_forwarding_never_reaches_the_incoming_link_nor_one_never_heard_from(arr
 def _assert_routed_like_ardupilot(clients) -> None:
     agent, gcs, silent = clients["agent"], clients["gcs"], clients["silent"]
     for kind in BROADCASTS:
-        assert agent.sent[kind] >= 15
+        assert agent.sent[kind] == 18
         assert gcs.heard_from(AGENT)[kind] == agent.sent[kind], (kind, report(clients))
     assert gcs.heard_from(AGENT)["MANUAL_CONTROL"] == 0 and gcs.heard_from(AGENT)["COMMAND_LONG"] == 0
-    assert gcs.first_text.startswith("agent says")
+    assert gcs.first_text == "agent says k=0"  # from the first word after the hello: nothing lost at the start
     assert silent.heard_from(AGENT) == {}
     assert silent.heard_from(AUTOPILOT)["HEARTBEAT"] > 0  # it is connected: the vehicle's own it gets
     assert agent.heard_from(GCS)["HEARTBEAT"] >= 7  # and back: the ground station's heartbeats
@@ -117,7 +117,7 @@ def test_the_emulator_forwards_the_agents_broadcasts_to_a_ground_station_on_its_
     emu = EmulatorProcess(EmulatorConfig(world=map_from_text("....\n....\n"), boot=BootConfig.instant()))
     first, second = emu.start(["tcp:127.0.0.1:0", "tcp:127.0.0.1:0"])
     try:
-        clients = route_check(first, second, second, seconds=10.0)
+        clients = route_check(first, second, second)
     finally:
         emu.stop()
     print(report(clients))
@@ -127,6 +127,6 @@ def test_the_emulator_forwards_the_agents_broadcasts_to_a_ground_station_on_its_
 @pytest.mark.sitl
 def test_ardusub_sitl_forwards_them_the_same_way(sitl):
     # SITL's TCP ports take one client each: the silent one gets the third (SERIAL2)
-    clients = route_check(sitl.conn, sitl.conn2, f"tcp:127.0.0.1:{sitl.port + 3}", seconds=10.0)
+    clients = route_check(sitl.conn, sitl.conn2, f"tcp:127.0.0.1:{sitl.port + 3}")
     print(report(clients))
     _assert_routed_like_ardupilot(clients)
