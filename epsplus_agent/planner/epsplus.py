@@ -1,4 +1,4 @@
-"""ε*+ trips (advance -> coverage -> retreat) with an energy monitor, and two coverage rules.
+"""ε*+ trips (advance -> coverage -> retreat) with an energy monitor; the coverage rules it asks.
 
 Each trip starts and ends at the dock. Before every coverage move the monitor checks that the
 energy left after the move still pays for the way home from the new cell; if not, the vehicle
@@ -17,9 +17,9 @@ vehicle's clearance (:mod:`segments`). The home field's distance bounds the taut
 most checks are one lookup; only when the bound is not good enough is the taut path built.
 
 The planner is split by job: :mod:`config` (the configuration and the steps), :mod:`knowledge`
-(what the planner knows, and the ways home on it), :mod:`trips` (where a trip starts) and
-:mod:`state` (copies and saved state) are mixed into the class here, which keeps the decision
-loop and the energy monitor.
+(what the planner knows, and the ways home on it), :mod:`trips` (where a trip starts),
+:mod:`coverage` (which cell to cover next) and :mod:`state` (copies and saved state) are mixed
+into the class here, which keeps the decision loop and the energy monitor.
 
 Pure and deterministic: no clocks, no randomness, no I/O.
 """
@@ -27,11 +27,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from ..geometry import Cell
-from . import etm, wavefront
+from . import etm
 from .config import _EPS, STRATEGIES, PlannerConfig, Step
+from .coverage import CoverageRules
 from .energy import direction, turned
 from .grid import U, Grid
 from .knowledge import Knowledge
@@ -45,16 +44,11 @@ from .visibility import Visibility, path_length
 __all__ = ["STRATEGIES", "EpsilonStarPlus", "PlannerConfig", "Step"]
 
 
-def _orth(cell: Cell) -> list[Cell]:
-    r, c = cell
-    return [(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)]
-
-
 def _dist(a: Cell, b: Cell) -> float:
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
-class EpsilonStarPlus(Knowledge, Trips, SavedState):
+class EpsilonStarPlus(Knowledge, Trips, CoverageRules, SavedState):
     """The online planner. Feed it observations, ask it for steps, recharge it at the dock."""
 
     def __init__(self, config: PlannerConfig) -> None:
@@ -229,75 +223,6 @@ class EpsilonStarPlus(Knowledge, Trips, SavedState):
         need = (move + self._travel(home_cells) + self.energy.turns(home_turns, "retreat") + self.energy.reserve
                 + self.margin)
         return self.energy_left + _EPS >= need
-
-    def _choose(self) -> etm.Choice | None:
-        return self._choose_wave() if self._wave else self._choose_etm()
-
-    def _choose_etm(self) -> etm.Choice | None:
-        """CP⁰, else keep the transit goal, else escape through the coarse levels."""
-        cfg = self.config
-        choice = etm.cp0(self.grid, self.maps.field, self.vis, self.position, self.heading,
-                         cfg.level0_radius, cfg.turn_weight)
-        if choice is not None:
-            self.plan, self.goal = [], None
-            return choice
-        if self.goal is not None and self.plan and self.grid.is_target(self.goal):
-            nxt = self.plan[0]
-            tasks = nxt == self.goal and etm.tasks_on_arrival(self.grid, nxt)
-            return etm.Choice(nxt, tasks, self.etm_state)
-        revived = False
-        while True:
-            found = etm.escape_target(self.grid, self.maps, self.position, cfg.coarse_radius)
-            if found is None:
-                if not revived and self._revive(self.deferred):
-                    revived = True
-                    continue
-                self.plan, self.goal = [], None
-                return None
-            level, cell = found
-            path = self._taut_way(self.position, cell)
-            if path is None:
-                self._exclude(cell, self.deferred)
-                continue
-            self.plan, self.goal = path[1:], cell
-            nxt = self.plan[0]
-            tasks = nxt == cell and etm.tasks_on_arrival(self.grid, nxt)
-            return etm.Choice(nxt, tasks, etm.cp_level(level))
-
-    def _rank(self):
-        """Tie order of lattice indices for the wavefront: highest B first, then row-major."""
-        field, width, size = self.maps.field, self.lattice.width, self.lattice.size
-        return lambda i: -int(field[i // width - 1, i % width - 1]) * size + i
-
-    def _choose_wave(self) -> etm.Choice | None:
-        """The wavefront rule; a transit already under way is kept while its goal is a target
-        and no target has turned up next to the vehicle."""
-        g = self.grid
-        if (self.plan and self.goal is not None and g.is_target(self.goal) and not g.is_target(self.position)
-                and not any(g.is_target(n) for n in _orth(self.position))):
-            nxt = self.plan[0]
-            return etm.Choice(nxt, nxt == self.goal, etm.cp_level(1))
-        revived = False
-        homeward = self._homeward()
-        while True:
-            path = wavefront.choose(g, self.lattice, self.home, self._rank(), self.position,
-                                    self.heading, homeward)
-            if path is not None:
-                self.plan, self.goal = list(path), path[-1]
-                state = etm.CP0 if len(path) == 1 else etm.cp_level(1)
-                return etm.Choice(path[0], len(path) == 1, state)
-            for r, c in np.argwhere(g.target):  # left targets have no known way from here
-                self._exclude((int(r), int(c)), self.deferred)
-            if revived or not self._revive(self.deferred):
-                self.plan, self.goal = [], None
-                return None
-            revived = True
-
-    def _homeward(self) -> bool:
-        """Is the trip on its way home (see :func:`wavefront.inward`)?"""
-        spare = self.energy_left - self.energy.reserve - self.margin
-        per_cell = self.energy.cost(self.config.cell_m, "coverage")
-        return wavefront.inward(spare, per_cell, self._fields().distance(self.position))
 
     def _begin_retreat(self, final: bool) -> Step | None:
         """Head home from here on the shorter of the taut way and the one checked last."""
