@@ -148,7 +148,8 @@ def report(clients: dict[str, Client]) -> str:
         lines.append(f"{name} {c.ids[0]}/{c.ids[1]} heard from 240/191: {dict(c.heard_from(AGENT))}"
                      f"  (first text {c.first_text!r}); from the autopilot 1/1: "
                      f"{c.heard_from((1, 1)).get('HEARTBEAT', 0)} heartbeats")
-    lines.append(f"agent heard from the ground station 255/190: {dict(clients['agent'].heard_from(GCS))}")
+    lines.append(f"agent heard from the ground station 255/190: {dict(clients['agent'].heard_from(GCS))}"
+                 f" (it sent {dict(clients['gcs'].sent)})")
     return "\n".join(lines)
 
 
