@@ -58,8 +58,8 @@ def test_sweep_during_a_turn_is_refused():
 
 def test_a_sweep_in_a_steady_turn_is_placed_at_the_heading_between_the_samples():
     """A vehicle turning at a steady rate (both samples report it, and the heading moved by just
-    that much) has a known heading between them: those sweeps are kept (on the paper's map,
-    dropping them lost an eighth of all sweeps, the ones around every corner). A turn that
+    that much) has a known heading between them: those sweeps are kept (on paper scenario 2,
+    dropping them lost about one in six of all sweeps, the ones around every corner). A turn that
     starts or stops between the samples is not steady, and its sweeps are refused."""
     tel = Telemetry()
     for msg in (local(0, 0, 0), attitude(0, 10, 45), local(200, 0, 0), attitude(200, 19, 45)):

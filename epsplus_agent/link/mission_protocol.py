@@ -11,7 +11,7 @@ must never fly on a half mission it thinks is whole. One transfer is a step mach
 from __future__ import annotations
 
 import asyncio
-from typing import Awaitable, Callable, Sequence
+from typing import Awaitable, Callable, Sequence, TypeVar
 
 from epsplus_agent import clock
 from epsplus_agent.link.ardupilot_items import stored as ardupilot_stored
@@ -23,6 +23,8 @@ from epsplus_agent.link.mission_transfer import (Download, MissionError, Mission
 from epsplus_agent.link.queues import next_message
 
 __all__ = ["MissionClient", "MissionError", "MissionTiming", "TransferStats"]
+
+T = TypeVar("T")
 
 
 class MissionClient:
@@ -78,41 +80,29 @@ class MissionClient:
         first, end = write if write is not None else (0, len(items) - 1)
         if write is not None and not 0 < first <= end < len(items):
             raise ValueError(f"a partial write of items {first}..{end} of a {len(items)}-item mission")
-        last = "no attempt made"
-        for _ in range(self.timing.attempts):
-            try:
-                await Upload(self.peer, items, first, end, write is not None, self.speculative, self.verify).run()
-                if on_accepted is not None:
-                    await on_accepted()
-                if self.verify:
-                    why = await self._read_back_difference(items, verify_from, end)
-                    if why:
-                        self.stats.verify_mismatches += 1
-                        raise TransferFailed(f"read-back differs: {why}")
-                self.stats.uploads += 1
-                return
-            except TransferFailed as exc:
-                self.stats.attempts_failed += 1
-                last = str(exc)
-                self._raise_if_link_dead("upload")
-                await asyncio.sleep(exc.pause or self.timing.item_timeout)
-        raise MissionError(f"mission upload of {len(items)} items failed after "
-                           f"{self.timing.attempts} attempts: {last}")
+
+        async def attempt() -> None:
+            await Upload(self.peer, items, first, end, write is not None, self.speculative, self.verify).run()
+            if on_accepted is not None:
+                await on_accepted()
+            if self.verify:
+                why = await self._read_back_difference(items, verify_from, end)
+                if why:
+                    self.stats.verify_mismatches += 1
+                    raise TransferFailed(f"read-back differs: {why}")
+            self.stats.uploads += 1
+
+        await self._retried(f"mission upload of {len(items)} items", "upload", attempt)
 
     async def download(self) -> list[MissionItem]:
         """The mission on the vehicle, item 0 (home on ArduPilot) included."""
-        last = "no attempt made"
-        for _ in range(self.timing.attempts):
-            try:
-                _, items = await Download(self.peer).run()
-                self.stats.downloads += 1
-                return items
-            except TransferFailed as exc:
-                self.stats.attempts_failed += 1
-                last = str(exc)
-                self._raise_if_link_dead("download")
-                await asyncio.sleep(self.timing.item_timeout)
-        raise MissionError(f"mission download failed after {self.timing.attempts} attempts: {last}")
+
+        async def attempt() -> list[MissionItem]:
+            _, items = await Download(self.peer).run()
+            self.stats.downloads += 1
+            return items
+
+        return await self._retried("mission download", "download", attempt)
 
     async def clear(self) -> None:
         """MISSION_CLEAR_ALL until the vehicle acknowledges."""
@@ -155,6 +145,20 @@ class MissionClient:
         return mission_difference(items[first:last + 1], got, home_item=self.home_item, normalise=self.normalise)
 
     # ---- helpers
+
+    async def _retried(self, what: str, kind: str, attempt: Callable[[], Awaitable[T]]) -> T:
+        """``attempt`` until it succeeds, ``timing.attempts`` times at most, pausing between (as
+        long as the failure asks, else an item timeout); MissionError naming the last failure."""
+        last = "no attempt made"
+        for _ in range(self.timing.attempts):
+            try:
+                return await attempt()
+            except TransferFailed as exc:
+                self.stats.attempts_failed += 1
+                last = str(exc)
+                self._raise_if_link_dead(kind)
+                await asyncio.sleep(exc.pause or self.timing.item_timeout)
+        raise MissionError(f"{what} failed after {self.timing.attempts} attempts: {last}")
 
     async def _await_current(self, queue: asyncio.Queue, seq: int) -> bool:
         deadline = clock.now() + self.timing.step_timeout
