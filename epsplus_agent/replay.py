@@ -49,6 +49,7 @@ class Replay:
     obstacles: np.ndarray      # bool (rows, cols)
     seen_free: np.ndarray      # bool: seen free by the sonar or flown through
     covered: np.ndarray        # bool: flown through at coverage speed
+    entered: np.ndarray        # bool: a reported position in it, at any speed (as summary.json counts)
     track: list[TrackPoint]
     segments: list[str]        # per track point: coverage / advance / retreat
     steps: list[dict]          # one per cell entered, for plot.plot_trajectory
@@ -59,6 +60,12 @@ class Replay:
     @property
     def coverage_ratio(self) -> float:
         return float((self.covered & self.seen_free).sum() / max(int(self.seen_free.sum()), 1))
+
+    @property
+    def entered_ratio(self) -> float:
+        """Seen free cells the track entered at all: coverage as the agent's summary counts it. A
+        cell crossed only on the way out or home is entered but not covered at coverage speed."""
+        return float((self.entered & self.seen_free).sum() / max(int(self.seen_free.sum()), 1))
 
     def title(self, name: str) -> str:
         return (f"{name}: {self.trips} trips, {self.path_length_m:.0f} m, "
@@ -136,6 +143,7 @@ class _Maps:
     obstacles: np.ndarray
     seen_free: np.ndarray
     covered: np.ndarray
+    entered: np.ndarray
 
     def cell(self, provisional: Cell) -> Cell:
         return provisional[0] - self.origin[0], provisional[1] - self.origin[1]
@@ -146,7 +154,7 @@ def _maps(run: Run, cells: list[Cell], covering: list[bool]) -> _Maps:
     every = [*run.free, *run.hits, *cells]
     r0, c0 = min(c[0] for c in every), min(c[1] for c in every)
     shape = (max(c[0] for c in every) - r0 + 1, max(c[1] for c in every) - c0 + 1)
-    maps = _Maps((r0, c0), shape, *(np.zeros(shape, dtype=bool) for _ in range(3)))
+    maps = _Maps((r0, c0), shape, *(np.zeros(shape, dtype=bool) for _ in range(4)))
     flown = set(cells)
     for cell, hits in run.hits.items():
         if hits >= run.free.get(cell, 0) and cell not in flown:
@@ -154,7 +162,7 @@ def _maps(run: Run, cells: list[Cell], covering: list[bool]) -> _Maps:
     for cell in run.free:
         maps.seen_free[maps.cell(cell)] = not maps.obstacles[maps.cell(cell)]
     for cell, cov, p in zip(cells, covering, run.track):
-        maps.seen_free[maps.cell(cell)] = True
+        maps.seen_free[maps.cell(cell)] = maps.entered[maps.cell(cell)] = True
         if cov and p.speed >= REST_MPS:  # holding still (before the first mission, say) covers nothing
             maps.covered[maps.cell(cell)] = True
     return maps
@@ -183,7 +191,7 @@ def build(run: Run, runs: int = 1) -> Replay:
     maps = _maps(run, cells, covering)
     length = sum(math.hypot(b.north - a.north, b.east - a.east) for a, b in zip(run.track, run.track[1:]))
     return Replay(maps.shape, maps.cell(dock), run.frame.cell_m, maps.obstacles, maps.seen_free, maps.covered,
-                  run.track, labels, _steps(cells, labels, maps), _trips(stays, len(cells)), length, runs)
+                  maps.entered, run.track, labels, _steps(cells, labels, maps), _trips(stays, len(cells)), length, runs)
 
 
 def replay_messages(messages: Iterable, cell_m: float = 1.0, tolerance_m: float = 0.05) -> Replay:

@@ -191,6 +191,18 @@ def test_the_grid_covers_everything_seen_with_the_dock_where_the_run_started(log
     assert replay.steps[0]["cell"] == list(replay.dock)
 
 
+def test_cells_crossed_only_on_the_way_out_or_home_are_entered_though_not_covered(log):
+    """summary.json counts the cells the track entered; the replay's coverage only those flown at
+    coverage speed. The plot reports both, so the two figures can be told apart, not mistaken."""
+    replay = replay_tlog(log)
+    entered = {to_true(replay, (r, c)) for r, c in zip(*np.nonzero(replay.entered))}
+    covered = {to_true(replay, (r, c)) for r, c in zip(*np.nonzero(replay.covered))}
+    assert covered < entered
+    assert {(2, 0), (5, 1)} <= entered - covered  # an advance cell and a retreat cell
+    assert entered == {tuple(to_true(replay, s["cell"])) for s in replay.steps}
+    assert replay.entered_ratio > replay.coverage_ratio
+
+
 def test_segments_trips_and_coverage_follow_the_commanded_speeds(log):
     replay = replay_tlog(log)
     assert replay.trips == 2

@@ -34,6 +34,7 @@ def main(args: argparse.Namespace) -> int:
         raise UserError(f"cannot write {out}: {exc.strerror or exc}") from None
     runs = f" (last of {replay.runs} runs in the file)" if replay.runs > 1 else ""
     print(f"replayed {len(replay.track)} positions{runs}: {replay.trips} trips, {replay.path_length_m:.1f} m, "
-          f"{100 * replay.coverage_ratio:.0f}% of {int(replay.seen_free.sum())} seen free cells covered, "
+          f"{100 * replay.coverage_ratio:.0f}% of {int(replay.seen_free.sum())} seen free cells covered at coverage "
+          f"speed, {100 * replay.entered_ratio:.0f}% entered by the track, "
           f"{int(replay.obstacles.sum())} obstacle cells; wrote {out}")
     return 0
