@@ -22,7 +22,8 @@ from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, build_missi
 from .options import AgentError, AgentOptions, RunStats
 from .perception import Perception, pose_list
 from .planner.epsplus import EpsilonStarPlus, Step
-from .takeover import HoldPoint, Join
+from .holds import HoldPoint
+from .takeover import Join
 
 AUTO, GUIDED = 3, 4  # ArduSub custom mode numbers (pymavlink mode_mapping_sub)
 

@@ -23,7 +23,8 @@ from .mission import VehicleOptions
 from .options import AgentError, AgentOptions, RunStats
 from .perception import Perception, pose_list
 from .planner.epsplus import EpsilonStarPlus, Step
-from .takeover import HoldPoint, InFlight, waiting_at
+from .holds import HoldPoint, hold_mission, waiting_at
+from .takeover import InFlight
 
 
 class Replanner:
@@ -243,7 +244,7 @@ class Replanner:
     async def _hold(self) -> None:
         """Bring the vehicle to rest before a turn of plan, so the next mission starts where it is.
 
-        In flight the hold is itself a mission (:meth:`takeover.InFlight.hold_mission`): if the
+        In flight the hold is itself a mission (:func:`holds.hold_mission`): if the
         agent or the link dies meanwhile, the vehicle waits and flies on along the old leg and its
         fail-safe tail: home. GUIDED, which holds for ever, is kept for a vehicle whose mission is
         finished (it is on the dock) or whose way ahead is no longer clear, where stopping at once
@@ -252,7 +253,7 @@ class Replanner:
         if not self.out.flying():
             await self.out.stop_guided("the mission is complete: AUTO again starts the next one", event="restart")
             return
-        mission, why_not = self._in_flight().hold_mission(self.out.spec())
+        mission, why_not = hold_mission(self._in_flight(), self.out.spec())
         if mission is None:
             await self.out.stop_guided(f"the plan turns away from the mission ({why_not})")
             return

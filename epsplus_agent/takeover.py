@@ -7,29 +7,25 @@ ArduSub keeps the command it has loaded when a mission is replaced: flying to it
 on to the *old* N and only then takes N+1 from the new mission. So a plan that goes the same way
 is **joined**: the new mission keeps the waypoint the vehicle flies to at the item number it has
 now, and no MISSION_SET_CURRENT races the vehicle. A plan that turns away first puts the vehicle
-on a **hold point**: the mission in flight, item for item, with waits at two waypoints ahead
-(never the loaded one), so that if the agent dies the vehicle waits, then flies the old leg and
-its fail-safe tail home.
+on a **hold point** (:mod:`holds`).
 """
 from __future__ import annotations
 
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
 from .clearance import clearance
 from .geometry import Cell, GridFrame, cell_centre
-from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, with_holds
+from .mission import Mission, VehicleOptions, Waypoint
 from .options import AgentOptions
 from .planner.epsplus import Step
 from .planner.visibility import path_length
 from .telemetry import Pose
 
 
-FAR_HOLD_M = 2.0  # a wait more than this beyond the upload's reach is moved nearer, or becomes a stop
 
 
 @dataclass(frozen=True)
@@ -43,14 +39,6 @@ class Join:
     index: int
     seq: int
     lead_in: Cell | None = None
-
-
-@dataclass(frozen=True)
-class HoldPoint:
-    """Where a vehicle waits for its next mission: the item it waits on, and the cell."""
-
-    seq: int
-    cell: Cell
 
 
 @dataclass(frozen=True)
@@ -230,89 +218,3 @@ class InFlight:
         on = [here] + [cell_centre(c) for c in cells]
         back = [here] + [cell_centre(c) for c in [self.committed] + [s.cell for s in new]]
         return path_length(on) <= path_length(back)
-
-    # -- holds ------------------------------------------------------------------------------
-    def hold_mission(self, spec: MissionSpec) -> tuple[Mission | None, str]:
-        """The mission in flight with waits at two waypoints ahead, or None and why (use GUIDED).
-
-        The first wait is at the first waypoint the vehicle cannot reach before the upload
-        lands (moved back along its segment to the planned cell where that distance runs out,
-        if the way on from there is clear); the second, at the waypoint after it, catches a
-        vehicle that got past the first while the upload was slow.
-
-        Never at the waypoint the vehicle is flying to: ArduSub keeps the command it has
-        loaded, so a wait or a move there would never happen. The earliest hold is the next
-        item, moved back onto the loaded waypoint where the way on is clear: the vehicle then
-        stops where its current leg ends.
-        """
-        ahead = self.ahead()
-        if not ahead:
-            return None, "no waypoint ahead"
-        wps = self.mission.waypoints
-        if not self.clear_from_here(wps[ahead[0]].cell):
-            return None, "the way ahead is no longer clear"
-        reach = self.upload_reach(self.typical_upload_s, wps[ahead[0]].segment)
-        prev, i, loaded = (self.pose.north, self.pose.east), 0, self.seq
-        while i + 1 < len(ahead) and (ahead[i] <= loaded
-                                      or math.dist(prev, self.frame.cell_to_local(wps[ahead[i]].cell)) < reach):
-            reach -= math.dist(prev, self.frame.cell_to_local(wps[ahead[i]].cell))
-            prev, i = self.frame.cell_to_local(wps[ahead[i]].cell), i + 1
-        if ahead[i] <= loaded:
-            return None, "only the waypoint the vehicle has loaded is ahead"
-        moved = {}
-        cell = self._hold_cell(prev, wps[ahead[i - 1]] if i else None, wps[ahead[i]], reach)
-        if wps[ahead[i]].tail:
-            # not on the way home: the vehicle would fly towards the dock, wait, and fly all the
-            # way back. Where its loaded leg ends instead.
-            cell = wps[ahead[i - 1]].cell if i else self.committed
-            if i + 1 >= len(ahead) or not self.clear(cell_centre(cell), wps[ahead[i + 1]].cell):
-                return None, "the first wait ahead would be on the way home"
-        if cell != wps[ahead[i]].cell and i + 1 < len(ahead) and self.clear(cell_centre(cell), wps[ahead[i + 1]].cell):
-            moved[ahead[i]] = cell
-        if ahead[i] not in moved and math.dist(prev, self.frame.cell_to_local(wps[ahead[i]].cell)) > reach + FAR_HOLD_M:
-            # a long way with no planned cell on it (a transit): where the reach runs out, or a stop
-            # (den312d: a wait 33 cells on, flown there and back, docked at 2 %)
-            cell = self._cell_along(prev, wps[ahead[i]].cell, reach)
-            way_on = wps[ahead[i + 1]].cell if i + 1 < len(ahead) else wps[ahead[i]].cell
-            if self.blocked[cell] or not self.clear(self.frame.local_to_grid(*prev), cell) or \
-                    not self.clear(cell_centre(cell), way_on):
-                return None, "the first wait ahead is far down a long leg"
-            moved[ahead[i]] = cell
-        # whole seconds: ArduPilot keeps a waypoint's hold time as an integer
-        wait = float(math.ceil(min(self.opts.hold_max_s, max(self.opts.hold_min_s, 3 * self.slowest_upload_s))))
-        return with_holds(spec, self.mission, {q: wait for q in ahead[i:i + 2]}, moved), ""
-
-    def _cell_along(self, start: tuple[float, float], goal: Cell, metres: float) -> Cell:
-        """The cell ``metres`` along the straight way from ``start`` (local metres) to ``goal``."""
-        end = self.frame.cell_to_local(goal)
-        t = min(1.0, max(metres, 0.0) / max(math.dist(start, end), 1e-9))
-        return self.frame.local_to_cell(start[0] + t * (end[0] - start[0]), start[1] + t * (end[1] - start[1]))
-
-    def _hold_cell(self, start: tuple[float, float], start_wp: Waypoint | None, target_wp: Waypoint,
-                   reach: float) -> Cell:
-        """The first planned cell at least ``reach`` metres along the straight way ``start`` -> ``target``.
-
-        Only the planned steps of that very segment count: those between the waypoint it starts
-        from and the target, in the leg's order (a leg that later comes back across the segment
-        must not lend it a cell the vehicle would reach only at the end of the leg).
-        """
-        target = target_wp.cell
-        last = self.leg_index(target_wp)
-        if last is None:
-            return target  # a detour point: no planned cells on its way
-        first = self.leg_index(start_wp) if start_wp is not None else None
-        goal = self.frame.cell_to_local(target)
-        straight = math.dist(start, goal)
-        for step in self.leg[(first or 0):last]:
-            p = self.frame.cell_to_local(step.cell)
-            if math.dist(start, p) + math.dist(p, goal) <= straight + 0.1 and math.dist(start, p) >= reach:
-                return step.cell
-        return target
-
-
-def waiting_at(holds: dict[int, Waypoint], seq: int | None, at_rest_near: Callable[[Cell], bool]) -> HoldPoint | None:
-    """The hold point the vehicle waits on now (its item current, at rest on its cell), or None."""
-    wp = holds.get(seq) if seq is not None else None
-    if wp is None or not at_rest_near(wp.cell):
-        return None
-    return HoldPoint(seq, wp.cell)

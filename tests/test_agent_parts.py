@@ -19,6 +19,7 @@ from epsplus_agent.options import AgentOptions, RunStats
 from epsplus_agent.perception import Perception
 from epsplus_agent.planner.energy import EnergyModel
 from epsplus_agent.planner.epsplus import EpsilonStarPlus, PlannerConfig, Step
+from epsplus_agent.holds import hold_mission
 from epsplus_agent.takeover import InFlight
 from epsplus_agent.telemetry import Pose
 
@@ -51,7 +52,7 @@ def test_a_hold_never_waits_at_the_waypoint_the_vehicle_has_loaded():
     # flying to item 2 (loaded), 3.9 m short of it: the first wait goes on item 3, moved back to item 2's
     # cell (the vehicle stops where its leg ends), the second on item 4
     flight = in_flight(m, 2, 0.1, 0.0, [(8, 0), (7, 0), (6, 0), (5, 0), (5, 1), (5, 2), (5, 3)], speed=0.5)
-    held, why = flight.hold_mission(SPEC)
+    held, why = hold_mission(flight, SPEC)
     assert why == ""
     waits = {q: wp.hold_s for q, wp in held.waypoints.items() if wp.hold_s}
     assert sorted(waits) == [3, 4] and 2 not in waits
@@ -279,12 +280,12 @@ def test_a_hold_never_sends_the_vehicle_along_its_way_home():
         return InFlight(m, seqs[2], Pose(10.0, north, east, 2.0, 0.5), (5, 3), [Step((2, 3), "coverage", 50.0, True)],
                         FRAME, blocked, OPTS, VehicleOptions(), 1.0, 1.0, 3)
 
-    held, why = flight().hold_mission(SPEC)
+    held, why = hold_mission(flight(), SPEC)
     assert why == ""
     waits = sorted(q for q, wp in held.waypoints.items() if wp.hold_s)
     assert waits == seqs[3:5] and held.waypoints[seqs[3]].cell == (2, 3)  # it waits where its leg ends
     blocked[5:7, 5] = True  # the straight way on from (2, 3) to (9, 7) is no longer clear
-    held, why = flight().hold_mission(SPEC)
+    held, why = hold_mission(flight(), SPEC)
     assert held is None and why == "the first wait ahead would be on the way home"
 
 
@@ -303,10 +304,10 @@ def test_a_hold_on_a_long_transit_waits_where_the_upload_s_reach_runs_out_or_sto
                         [Step((5, 0), "coverage", 50.0, True), Step((5, 9), "coverage", 40.0, True)],
                         FRAME, blocked, OPTS, VehicleOptions(), 1.0, 1.0, 1)
 
-    held, why = flight().hold_mission(SPEC)
+    held, why = hold_mission(flight(), SPEC)
     assert why == "" and held.waypoints[seqs[1]].hold_s and held.waypoints[seqs[1]].cell in {(5, 0), (5, 1), (5, 2)}
     blocked[6:9, 3:6] = True  # from there the way on to (9, 9) is no longer clear
-    held, why = flight().hold_mission(SPEC)
+    held, why = hold_mission(flight(), SPEC)
     assert held is None and why == "the first wait ahead is far down a long leg"
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import logging
 import math
 import os
 from typing import Callable
@@ -24,13 +23,13 @@ from epsplus_agent.link.commands import Commands
 from epsplus_agent.link.dialect import mavlink
 from epsplus_agent.link.endpoints import ConnSpec, open_master, parse_connection_string
 from epsplus_agent.link.errors import LinkError
+from epsplus_agent.link.inbound import Inbound
 from epsplus_agent.link.signing_keys import SignedLink, SigningTimestampStore, load_signing_key
 from epsplus_agent.link.stats import LinkStats
 from epsplus_agent.link.stream import StreamLink
 from epsplus_agent.link.subscriptions import Subscriptions
 from epsplus_agent.link.validate import invalid_reason
 
-_log = logging.getLogger(__name__)
 
 GCS_SYSTEM_ID = 255
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -41,7 +40,7 @@ MAV_COMP_ID_ONBOARD_COMPUTER = 191
 Validator = Callable[[object], "str | None"]
 
 
-class MavConnection(Commands, StreamLink, SignedLink, Subscriptions):
+class MavConnection(Commands, Inbound, StreamLink, SignedLink, Subscriptions):
     """One MAVLink 2 link to one vehicle (system ``target_system``), driven by the event loop."""
 
     def __init__(self, master, spec: ConnSpec, *, source_system: int, source_component: int,
@@ -237,59 +236,6 @@ class MavConnection(Commands, StreamLink, SignedLink, Subscriptions):
             self._loop.call_soon(self._on_readable)
         self._check_stream_eof()
         self._watch_fd()
-
-    def _bad_frame(self) -> None:
-        self.stats.bad_frames += 1
-        self.stats.drop("bad frame")
-
-    def _handle(self, msg) -> None:
-        mtype = msg.get_type()
-        stats = self.stats
-        if mtype == "BAD_DATA":
-            if "signature" in str(getattr(msg, "reason", "")).lower():
-                stats.signature_rejected += 1
-                stats.drop("bad signature")
-            else:
-                self._bad_frame()
-                stats.bad_bytes += len(getattr(msg, "data", b""))
-            return
-        if self.tlog is not None:
-            self.tlog.write(bytes(msg.get_msgbuf()))
-        if mtype.startswith("UNKNOWN_"):
-            stats.unknown_messages += 1
-            stats.drop("unknown message id")
-            return
-        if msg.get_srcSystem() != self.target_system:
-            stats.dropped_foreign += 1
-            stats.drop("foreign system")
-            return
-        reason = self._invalid_reason(msg)
-        if reason:
-            stats.invalid_fields += 1
-            stats.drop(str(reason))
-            _log.debug("dropped %s from %d/%d: %s", mtype, msg.get_srcSystem(), msg.get_srcComponent(), reason)
-            return
-        stats.received += 1
-        if mtype == "HEARTBEAT" and self._is_vehicle_heartbeat(msg):
-            self.last_heartbeat = msg
-            self._last_heartbeat_at = clock.now()
-            stats.vehicle_heartbeats += 1
-        self._deliver(mtype, msg)
-
-    def _invalid_reason(self, msg) -> str | None:
-        """The first validator's reason to drop ``msg``; a validator that fails refuses it too."""
-        for validate in self.validators:
-            try:
-                reason = validate(msg)
-            except Exception:  # a message so odd that a check cannot read it is not trusted
-                return f"{msg.get_type()}: unreadable fields"
-            if reason:
-                return reason
-        return None
-
-    def _is_vehicle_heartbeat(self, msg) -> bool:
-        return (msg.get_srcSystem() == self.target_system and msg.get_srcComponent() == self.target_component
-                and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID)
 
     def _on_sent(self, msg) -> None:
         self.stats.sent += 1
