@@ -2,12 +2,12 @@
 
 :func:`flight_script` boots the vehicle (an upload at once, then waiting for the EKF), uploads a
 short mission (home, DO_CHANGE_SPEED, five waypoints in three lanes 3 m apart, 2 m deep), reads
-it back, arms, flies AUTO, replaces the mission while the vehicle flies to item 4, rewrites
-items 5..6 with MISSION_WRITE_PARTIAL_LIST while it flies to item 5, waits for the end, and
-resets the battery gauge. SITL and the emulator (in a child process) run side by side at 10x,
-each with its own client thread; the tests compare what the two clients saw. Times are the
-vehicles' own simulated clocks (time_boot_ms), never wall time. Measured figures are printed
-(``pytest -s``) and kept in docs/emulator.md.
+it back (item by item, and every item asked for at once), arms, flies AUTO, replaces the mission
+while the vehicle flies to item 4, rewrites items 5..6 with MISSION_WRITE_PARTIAL_LIST while it
+flies to item 5, waits for the end, and resets the battery gauge. SITL and the emulator (in a
+child process) run side by side at 10x, each with its own client thread; the tests compare what
+the two clients saw. Times are the vehicles' own simulated clocks (time_boot_ms), never wall
+time. Measured figures are printed (``pytest -s``) and kept in docs/emulator.md.
 """
 from __future__ import annotations
 
@@ -108,6 +108,19 @@ class Client:
         self.mav.mission_ack_send(1, 1, 0, 0)
         return [_kind(m) for _t, m in self.log[start:self.cursor] if _kind(m)], items
 
+    def download_at_once(self) -> list:
+        """MISSION_REQUEST_LIST, then every item asked for before any has come (the agent's
+        read-back keeps a few requests out at once: the vehicle must answer each on its own)."""
+        self.mark()
+        self.mav.mission_request_list_send(1, 1, 0)
+        count = self.wait(lambda m: m.get_type() == "MISSION_COUNT", 5, "MISSION_COUNT").count
+        for seq in range(count):
+            self.mav.mission_request_int_send(1, 1, seq, 0)
+        items = [self.wait(lambda m, s=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == s, 5, "item")
+                 for seq in range(count)]
+        self.mav.mission_ack_send(1, 1, 0, 0)
+        return items
+
 
 def _kind(m) -> str | None:
     """A transfer message as compared: its type, with the result for an ACK and the seq for items."""
@@ -135,6 +148,7 @@ class Observations:
     download: list[str] = field(default_factory=list)
     readback: list[tuple] = field(default_factory=list)
     readback_from_4: tuple[list[str], list[tuple]] = ([], [])  # a read-back of items 4.. only
+    readback_at_once: list[tuple] = field(default_factory=list)  # every item asked for at once
     replace_upload: list[str] = field(default_factory=list)
     partial_upload: list[str] = field(default_factory=list)
     reached: list[tuple[float, int, tuple[float, float]]] = field(default_factory=list)  # "Reached command #N"
@@ -222,6 +236,8 @@ def flight_script(conn: str) -> Observations:
                     for i in items[1:]]
     kinds, items = c.download(first=4)
     obs.readback_from_4 = (kinds, [(i.seq, i.frame, i.command, i.x, i.y, round(i.z, 3)) for i in items])
+    obs.readback_at_once = [(i.seq, i.frame, i.command, i.param1, i.param2, i.param3, i.param4, i.x, i.y, round(i.z, 3))
+                            for i in c.download_at_once()[1:]]
     c.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     auto_index = len(c.log)
     c.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 3)
@@ -360,6 +376,13 @@ def test_a_read_back_may_start_at_any_item(flights):
         kinds, items = obs.readback_from_4
         assert kinds == ["COUNT 7", "MISSION_ITEM_INT 4", "MISSION_ITEM_INT 5", "MISSION_ITEM_INT 6"], who
         assert items == [(r[0], r[1], r[2], r[7], r[8], r[9]) for r in obs.readback[3:]], who
+
+
+def test_a_read_back_may_ask_for_every_item_at_once(flights):
+    """ArduSub answers each MISSION_REQUEST_INT on its own, so the agent's read-back asks for
+    the next few items before the first has come; the emulator must do the same."""
+    for who, obs in flights.items():
+        assert obs.readback_at_once == obs.readback and len(obs.readback) == 6, who
 
 
 def test_read_back_is_normalised_alike(flights):

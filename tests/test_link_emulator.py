@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import pytest
 
 from epsplus_agent.link import CommandError, MavConnection, MissionClient, MissionItem, mavlink, mission_difference
@@ -57,6 +59,25 @@ async def test_upload_download_set_current_mode_and_arm():
         await emu.stop()
 
 
+@contextlib.asynccontextmanager
+async def serial_link():
+    """The emulator behind a 115,200-baud line with 2 ms each way, telemetry at 10 Hz sharing it."""
+    faults = sim.FaultConfig(baud=115_200, latency_ms=2.0)
+    cfg = sim.EmulatorConfig(world=map_from_text(MAP, dock=(1, 0)), speedup=1.0,
+                             boot=sim.BootConfig.instant(), faults=faults)
+    emu = sim.Emulator(cfg)
+    [endpoint] = await emu.start(["tcp:127.0.0.1:0"])
+    conn = await MavConnection.open(endpoint)
+    try:
+        await conn.wait_heartbeat(5)
+        for name in ("ATTITUDE", "LOCAL_POSITION_NED", "OBSTACLE_DISTANCE"):
+            await conn.set_message_interval(name, 10)  # the line is never quiet
+        yield cfg, conn
+    finally:
+        await conn.close()
+        await emu.stop()
+
+
 def test_an_upload_over_a_serial_link_takes_a_round_trip_an_item_not_a_physics_step():
     """At 115,200 baud with 2 ms each way an item exchange (a 16-byte request, a 49-byte item) is
     about 10 ms of link time, 13 with telemetry at 10 Hz sharing the line. A request often waits behind a frame
@@ -66,26 +87,39 @@ def test_an_upload_over_a_serial_link_takes_a_round_trip_an_item_not_a_physics_s
     from epsplus_agent.clock import now
 
     async def main() -> float:
-        faults = sim.FaultConfig(baud=115_200, latency_ms=2.0)
-        cfg = sim.EmulatorConfig(world=map_from_text(MAP, dock=(1, 0)), speedup=1.0,
-                                 boot=sim.BootConfig.instant(), faults=faults)
-        emu = sim.Emulator(cfg)
-        [endpoint] = await emu.start(["tcp:127.0.0.1:0"])
-        conn = await MavConnection.open(endpoint)
-        try:
-            await conn.wait_heartbeat(5)
-            for name in ("ATTITUDE", "LOCAL_POSITION_NED", "OBSTACLE_DISTANCE"):
-                await conn.set_message_interval(name, 10)  # the line is never quiet
+        async with serial_link() as (cfg, conn):
             items = waypoints(cfg.home_lat, cfg.home_lon, 60)
             start = now()
             await MissionClient(conn).upload(items)  # and its read-back: 120 exchanges
             return now() - start
-        finally:
-            await conn.close()
-            await emu.stop()
 
     took = lockstep.run(main())
     assert took < 120 * 0.015, f"60 items up and back took {took:.3f} simulated s"
+
+
+def test_a_read_back_asks_for_the_next_items_before_the_first_has_come():
+    """Read one at a time, every item is a round trip; with a few requests out at once the line
+    is kept busy instead, and the same items come back in well under two thirds of the link time
+    (0.84 s one by one, 0.38 s four at once: ``MissionClient(download_window=4)``)."""
+    from epsplus_agent import lockstep
+    from epsplus_agent.clock import now
+    from epsplus_agent.link.mission_transfer import Download
+
+    async def main() -> dict[int, tuple[float, list]]:
+        async with serial_link() as (cfg, conn):
+            client = MissionClient(conn)
+            await client.upload(waypoints(cfg.home_lat, cfg.home_lon, 60))
+            runs = {}
+            for window in (1, 4):
+                start = now()
+                _count, items = await Download(client.peer, window=window).run()
+                runs[window] = (now() - start, items)
+            return runs
+
+    runs = lockstep.run(main())
+    (one_s, one), (four_s, four) = runs[1], runs[4]
+    assert four == one and len(four) == 60
+    assert four_s < 0.6 * one_s, f"60 items read back in {four_s:.3f} s with 4 asked at once, {one_s:.3f} s one by one"
 
 
 def test_a_write_in_place_is_read_back_over_the_items_written_only_yet_a_changed_one_is_caught():

@@ -274,10 +274,11 @@ async def test_empty_upload_clears():
 # ---------------------------------------------------------------- lossy links
 
 
-async def _transfers(loss: float, seed: int, rounds: int, n_items: int) -> tuple[int, int]:
+async def _transfers(loss: float, seed: int, rounds: int, n_items: int, window: int = 1) -> tuple[int, int]:
     """Upload (verified by read-back) and download again, `rounds` times; returns (tried, good)."""
     tried = good = 0
     async with lossy_link(loss, seed) as (vehicle, client, proxy):
+        client.download_window = window
         for r in range(rounds):
             items = mission(n_items, offset=1000 * (seed * rounds + r))
             tried += 2
@@ -311,3 +312,15 @@ def test_transfers_survive_loss_duplicates_reordering_and_jitter(loss, links, ro
     print(f"loss {loss:.0%}: {good}/{tried} transfers of 100 items verified")
     assert good == tried
     assert tried >= (20 if loss >= 0.3 else 6)
+
+
+def test_downloads_with_four_requests_out_at_once_survive_the_same_links():
+    """Items that come out of order, twice, or not at all, while four requests are out at once
+    (``MissionClient(download_window=4)``): 30 % loss each way, five links, every read-back and
+    download checked against the original."""
+
+    async def all_links():
+        return await asyncio.gather(*(_transfers(0.3, seed, 1, 100, window=4) for seed in range(5)))
+
+    results = lockstep.run(all_links())
+    assert [r[1] for r in results] == [r[0] for r in results] == [2] * 5

@@ -32,13 +32,15 @@ class MissionClient:
 
     def __init__(self, conn: MavConnection, *, timing: MissionTiming = MissionTiming(),
                  target_component: int = 1, mission_type: int = 0, home_item: bool = True,
-                 verify: bool = True, speculative: bool = True, normalise: Normalise | None = None):
+                 verify: bool = True, speculative: bool = True, normalise: Normalise | None = None,
+                 download_window: int = 1):
         self.conn = conn
         self.normalise = normalise or ardupilot_stored
         self.peer = Peer(conn, timing, TransferStats(), target_component, mission_type)
         self.home_item = home_item
         self.verify = verify
         self.speculative = speculative
+        self.download_window = download_window  # item requests out at once in a download (see Download)
 
     @property
     def timing(self) -> MissionTiming:
@@ -98,7 +100,7 @@ class MissionClient:
         """The mission on the vehicle, item 0 (home on ArduPilot) included."""
 
         async def attempt() -> list[MissionItem]:
-            _, items = await Download(self.peer).run()
+            _, items = await Download(self.peer, window=self.download_window).run()
             self.stats.downloads += 1
             return items
 
@@ -139,7 +141,7 @@ class MissionClient:
 
     async def _read_back_difference(self, items: list[MissionItem], first: int, last: int) -> str | None:
         """Why the mission on the vehicle is not ``items`` (its count, and items first..last)."""
-        count, got = await Download(self.peer, first, last).run()
+        count, got = await Download(self.peer, first, last, self.download_window).run()
         if count != len(items):
             return f"vehicle holds {count} items, {len(items)} were sent"
         return mission_difference(items[first:last + 1], got, home_item=self.home_item, normalise=self.normalise)

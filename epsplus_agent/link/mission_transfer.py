@@ -187,11 +187,17 @@ class Upload:
 
 
 class Download:
-    """The vehicle's item count, and its items first..last (default: to its end; ArduPilot serves
-    any item asked for once the count is out)."""
+    """The vehicle's item count, and its items first..last (default: to its end).
 
-    def __init__(self, peer: Peer, first: int = 0, last: int | None = None) -> None:
-        self.peer, self.first, self.last = peer, first, last
+    Up to ``window`` requests are out at once. ArduPilot answers each MISSION_REQUEST_INT on its
+    own (it keeps no download state; real SITL answers every item of a mission asked for at
+    once, ``tests/test_conformance_sitl.py``), so the next items may be asked for before the
+    first has come. One at a time, every item is a round trip: about 10 ms on a 115,200-baud
+    line with 2 ms each way, where four at once keep the line busy and take about half as long.
+    """
+
+    def __init__(self, peer: Peer, first: int = 0, last: int | None = None, window: int = 1) -> None:
+        self.peer, self.first, self.last, self.window = peer, first, last, max(1, window)
 
     async def run(self) -> tuple[int, list[MissionItem]]:
         peer, t = self.peer, self.peer.timing
@@ -199,21 +205,23 @@ class Download:
             count = await self._count(queue)
             first = min(self.first, count)
             end = count if self.last is None else min(self.last + 1, count)
-            items: list[MissionItem] = []
+            got: dict[int, MissionItem] = {}
+            nxt = asked = first  # the first item not received yet; every one before ``asked`` was asked for
             misses = 0
-            if end > first:
-                self._request(first)
-            while first + len(items) < end:
-                nxt = first + len(items)
+            while nxt < end:
+                while asked < min(nxt + self.window, end):
+                    if asked not in got:
+                        self._request(asked)
+                    asked += 1
                 msg = await next_message(queue, clock.now() + t.item_timeout)
                 if msg is None:
                     misses += 1
                     if misses > t.item_retries:
                         raise TransferFailed(f"vehicle did not send item {nxt} of {count} after {misses} tries")
-                    if nxt == first and misses % 2 == 0:
+                    if not got and misses % 2 == 0:
                         peer.int_requests = not peer.int_requests  # maybe it only knows one kind
                     peer.stats.resends += 1
-                    self._request(nxt)
+                    asked = nxt  # ask again for every item of the window still missing
                     continue
                 if not peer.for_us(msg):
                     continue
@@ -227,17 +235,17 @@ class Download:
                     if msg.count != count:
                         raise TransferFailed(f"vehicle's item count changed from {count} to {msg.count}")
                     continue
-                if msg.seq != nxt:
-                    continue  # a late duplicate of an earlier item, or a stale one
+                if not nxt <= msg.seq < asked or msg.seq in got:
+                    continue  # a late duplicate, or a stale item of an earlier transfer
                 if mtype == "MISSION_ITEM":
                     peer.int_requests = False  # it answers in the legacy form: ask that way too
-                items.append(MissionItem.from_msg(msg))
+                got[msg.seq] = MissionItem.from_msg(msg)
                 misses = 0
-                if first + len(items) < end:
-                    self._request(first + len(items))
+                while nxt in got:
+                    nxt += 1
             peer.conn.send(peer.conn.mav.mission_ack_encode(*peer.target(), mavlink.MAV_MISSION_ACCEPTED,
                                                             peer.mission_type))
-            return count, items
+            return count, [got[seq] for seq in range(first, end)]
 
     async def _count(self, queue: asyncio.Queue) -> int:
         peer = self.peer
