@@ -16,13 +16,13 @@ from . import clock
 from .clearance import safe_route
 from .events import EventLog
 from .geometry import Cell, GeoFrame, GridFrame
+from .holds import HoldPoint
 from .link.connection import MavConnection
 from .link.mission_protocol import MissionClient, MissionError
 from .mission import Mission, MissionSpec, VehicleOptions, Waypoint, build_mission, written_over
 from .options import AgentError, AgentOptions, RunStats
 from .perception import Perception, pose_list
 from .planner.epsplus import EpsilonStarPlus, Step
-from .holds import HoldPoint
 from .takeover import Join
 
 AUTO, GUIDED = 3, 4  # ArduSub custom mode numbers (pymavlink mode_mapping_sub)

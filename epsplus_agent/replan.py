@@ -15,6 +15,7 @@ from . import clock
 from .events import EventLog
 from .execution import AUTO, Execution
 from .geometry import Cell, GridFrame
+from .holds import HoldPoint, hold_mission, waiting_at
 from .legs import Legs
 from .link.connection import MavConnection
 from .link.errors import CommandError, LinkError
@@ -23,7 +24,6 @@ from .mission import VehicleOptions
 from .options import AgentError, AgentOptions, RunStats
 from .perception import Perception, pose_list
 from .planner.epsplus import EpsilonStarPlus, Step
-from .holds import HoldPoint, hold_mission, waiting_at
 from .takeover import InFlight
 
 

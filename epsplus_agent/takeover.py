@@ -26,8 +26,6 @@ from .planner.visibility import path_length
 from .telemetry import Pose
 
 
-
-
 @dataclass(frozen=True)
 class Join:
     """Where a new plan takes over in flight: its leg index, and the item number it gets.

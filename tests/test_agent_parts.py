@@ -13,13 +13,13 @@ from epsplus_agent.dock import Dock
 from epsplus_agent.events import EventLog
 from epsplus_agent.gauge import Gauge
 from epsplus_agent.geometry import GeoFrame, GridFrame
+from epsplus_agent.holds import hold_mission
 from epsplus_agent.legs import Legs
 from epsplus_agent.mission import MissionSpec, VehicleOptions, Waypoint, build_mission, written_over
 from epsplus_agent.options import AgentOptions, RunStats
 from epsplus_agent.perception import Perception
 from epsplus_agent.planner.energy import EnergyModel
 from epsplus_agent.planner.epsplus import EpsilonStarPlus, PlannerConfig, Step
-from epsplus_agent.holds import hold_mission
 from epsplus_agent.takeover import InFlight
 from epsplus_agent.telemetry import Pose
 

@@ -109,8 +109,9 @@ class Client:
         return [_kind(m) for _t, m in self.log[start:self.cursor] if _kind(m)], items
 
     def download_at_once(self) -> list:
-        """MISSION_REQUEST_LIST, then every item asked for before any has come (the agent's
-        read-back keeps a few requests out at once: the vehicle must answer each on its own)."""
+        """MISSION_REQUEST_LIST, then every item asked for before any has come (a read-back with
+        ``MissionClient(download_window=N)`` keeps N requests out at once: the vehicle must answer
+        each on its own)."""
         self.mark()
         self.mav.mission_request_list_send(1, 1, 0)
         count = self.wait(lambda m: m.get_type() == "MISSION_COUNT", 5, "MISSION_COUNT").count
@@ -120,6 +121,11 @@ class Client:
                  for seq in range(count)]
         self.mav.mission_ack_send(1, 1, 0, 0)
         return items
+
+
+def _row(i) -> tuple:
+    """A read-back item as compared: seq, frame, command, params 1-4, x, y, z to the millimetre."""
+    return (i.seq, i.frame, i.command, i.param1, i.param2, i.param3, i.param4, i.x, i.y, round(i.z, 3))
 
 
 def _kind(m) -> str | None:
@@ -232,12 +238,10 @@ def flight_script(conn: str) -> Observations:
     mission = _mission(geo, start, home, LANES)
     obs.upload = c.transfer(c.mav.mission_count_encode(1, 1, len(mission), 0), mission)
     obs.download, items = c.download()
-    obs.readback = [(i.seq, i.frame, i.command, i.param1, i.param2, i.param3, i.param4, i.x, i.y, round(i.z, 3))
-                    for i in items[1:]]
+    obs.readback = [_row(i) for i in items[1:]]
     kinds, items = c.download(first=4)
     obs.readback_from_4 = (kinds, [(i.seq, i.frame, i.command, i.x, i.y, round(i.z, 3)) for i in items])
-    obs.readback_at_once = [(i.seq, i.frame, i.command, i.param1, i.param2, i.param3, i.param4, i.x, i.y, round(i.z, 3))
-                            for i in c.download_at_once()[1:]]
+    obs.readback_at_once = [_row(i) for i in c.download_at_once()[1:]]
     c.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     auto_index = len(c.log)
     c.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 3)
