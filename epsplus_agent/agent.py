@@ -147,7 +147,7 @@ class Agent:
             self.on_progress(self)
 
     def _set_energy(self) -> None:
-        self.gauge.plan_with(self.planner, self.out.typical_transfer_s(), self.out.typical_hold_s())
+        self.gauge.plan_with(self.planner, self.out.typical_upload_s(), self.out.typical_hold_s())
 
     # -- the coverage loop ------------------------------------------------------------------
     async def _cover(self) -> None:

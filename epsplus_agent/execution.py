@@ -45,8 +45,7 @@ class Execution:
         self.mission: Mission | None = None  # what the vehicle holds, as its last verified upload left it
         self._in_doubt = False  # a transfer failed since: only a whole upload is sure to be right
         self.overrun = False  # the last in-flight upload found the vehicle past its join point
-        self.upload_s: deque[float] = deque(maxlen=8)  # vehicle seconds from send to ACK, recent uploads
-        self.transfer_s: deque[float] = deque(maxlen=8)  # the same to the end of the read-back
+        self.upload_s: deque[float] = deque(maxlen=8)  # vehicle seconds per upload, recent ones
         self.hold_s: deque[float] = deque(maxlen=4)    # vehicle seconds per hold, decision to flying again
 
     # -- what the vehicle is doing ------------------------------------------------------------
@@ -64,13 +63,8 @@ class Execution:
         typical = median(self.upload_s)
         return 2.0 if typical is None else typical
 
-    def typical_transfer_s(self) -> float:
-        """Vehicle seconds a usual upload takes with its read-back: what a vehicle at rest waits."""
-        typical = median(self.transfer_s)
-        return 2.0 if typical is None else typical
-
     def slowest_upload_s(self) -> float:
-        """Vehicle seconds the slowest recent upload took to land (a slow link makes this large)."""
+        """Vehicle seconds the slowest recent upload took (a slow link makes this large)."""
         return max(self.upload_s, default=2.0)
 
     def typical_hold_s(self) -> float:
@@ -148,41 +142,26 @@ class Execution:
         :func:`~epsplus_agent.mission.written_over`): only the items that differ go over the link,
         not the padding up to the vehicle's item number nor the unchanged way home. If the
         vehicle refuses the partial write, the whole mission is uploaded.
-
-        ``upload_s`` keeps the vehicle seconds to the ACK, not to the end of the read-back: a
-        vehicle in flight flies the new mission from its ACK on, and how far it may fly before a
-        mission lands is what the joins, the waypoints locked in and the energy margin reckon
-        with. Reckoned with the read-back too (twice as long), they locked in steps the vehicle
-        would not fly, and the agent left pockets behind (quiet random-64: 295 jumps between
-        lanes in mid-trip, the plan 246; to the ACK, 248). ``transfer_s`` keeps the whole
-        transfer: a vehicle at rest sets off only once its mission has read back.
         """
         t0, vt0, resends = clock.now(), self.senses.vehicle_time(), self.missions.stats.resends
         in_place = self.mission is not None and self.opts.partial_writes and not self._in_doubt
         over = written_over(self.mission, mission, self.spec()) if in_place else None
         self._in_doubt = True  # until this transfer is read back: one cut short leaves a mix of two
         written = len(mission.items)
-        landed = [vt0]
-
-        async def accepted() -> None:
-            landed[0] = self.senses.vehicle_time()
-            if on_accepted is not None:
-                await on_accepted()
         if over is not None:
             held, first, last = over
             try:
-                await self.missions.upload(held.items, accepted, verify_from=first, write=(first, last))
+                await self.missions.upload(held.items, on_accepted, verify_from=first, write=(first, last))
                 mission, written = held, last - first + 1
             except MissionError as exc:
                 self.events.emit("partial_write_failed", why=str(exc))
                 over = None
         if over is None:
-            await self.missions.upload(mission.items, accepted, verify_from=mission.first_flown)
+            await self.missions.upload(mission.items, on_accepted, verify_from=mission.first_flown)
         self._in_doubt = False
         self.stats.uploads += 1
         vehicle_s = self.senses.vehicle_time() - vt0
-        self.upload_s.append(landed[0] - vt0)
-        self.transfer_s.append(vehicle_s)
+        self.upload_s.append(vehicle_s)
         self.mission = mission
         if self.on_upload:
             self.on_upload(mission)

@@ -41,21 +41,21 @@ class Gauge:
         if flag:
             self.events.emit("sensor_fault", sensor="battery", detail=flag)
 
-    def plan_with(self, planner: EpsilonStarPlus, typical_transfer_s: float, typical_hold_s: float) -> None:
+    def plan_with(self, planner: EpsilonStarPlus, typical_upload_s: float, typical_hold_s: float) -> None:
         """The planner's energy: the estimator's, with a margin for the time spent talking.
 
         Before each waypoint the planner checks it can still get home; the retreat it calls then
         usually begins with a hold, which no step pays for: the vehicle flies on to its hold
         point, brakes, waits for the upload and sets off again, draining all the while. So the
         margin is the drain of a typical hold (vehicle seconds from the decision to the next
-        mission flying), and at least that of two typical uploads, each with its read-back. On a SITL-like vehicle (slow
+        mission flying), and at least that of two typical uploads. On a SITL-like vehicle (slow
         to brake, stopping at every waypoint) a hold took 9-10 s and 5 % of a small battery:
         with only the uploads held back, the retreat after it reached the dock with 2 %. The
         hold is paid at the model's own drain per second: a noisy gauge's learned rate is noisy
         too, and held back on every decision it made a 3-trip mission take 7.
         """
         planner.set_energy_left(self._steady(planner.energy_left, self.energy.energy_left(self._model_left(planner))))
-        planner.margin = max(self.energy.drain_rate() * 2 * typical_transfer_s, self.energy.drain_per_s * typical_hold_s)
+        planner.margin = max(self.energy.drain_rate() * 2 * typical_upload_s, self.energy.drain_per_s * typical_hold_s)
 
     def _steady(self, carried: float, measured: float) -> float:
         """The planner's new energy: the measured figure when it is lower than what the planner

@@ -7,16 +7,14 @@ import asyncio
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from epsplus_agent import clock, lockstep
+from epsplus_agent import lockstep
 from epsplus_agent.battery import EnergyEstimator
 from epsplus_agent.dock import Dock
 from epsplus_agent.events import EventLog
-from epsplus_agent.execution import Execution
 from epsplus_agent.gauge import Gauge
 from epsplus_agent.geometry import GeoFrame, GridFrame
 from epsplus_agent.holds import hold_mission
 from epsplus_agent.legs import Legs
-from epsplus_agent.link.mission_transfer import TransferStats
 from epsplus_agent.mission import MissionSpec, VehicleOptions, Waypoint, build_mission, written_over
 from epsplus_agent.options import AgentOptions, RunStats
 from epsplus_agent.perception import Perception
@@ -60,48 +58,6 @@ def test_a_hold_never_waits_at_the_waypoint_the_vehicle_has_loaded():
     assert sorted(waits) == [3, 4] and 2 not in waits
     assert held.waypoints[3].cell in {(5, 0), (5, 1), (5, 2)}  # on the segment after the loaded waypoint
     assert all(w == int(w) for w in waits.values())  # whole seconds: what ArduPilot keeps
-
-
-class _SlowReadBack:
-    """A mission client on a slow line: the items go up in 0.4 s, the vehicle accepts, and the
-    read-back takes as long again."""
-
-    def __init__(self, senses: Perception) -> None:
-        self.senses, self.stats = senses, TransferStats()
-
-    async def upload(self, items, on_accepted=None, verify_from=0, write=None):
-        for part in ("up", "back"):
-            await asyncio.sleep(0.4)
-            self.senses.on_message(mavlink.MAVLink_local_position_ned_message(int(1000 * clock.now()), 0, 0, 0, 0, 0, 0))
-            if part == "up" and on_accepted is not None:
-                await on_accepted()
-
-
-def test_an_upload_lands_when_the_vehicle_accepts_it_not_when_its_read_back_ends():
-    """A vehicle in flight flies the new mission from its MISSION_ACK on; the read-back after it
-    only confirms what it flies. So how far it may fly before a mission lands (the join, the
-    waypoints locked in, the energy margin) is reckoned on the time to the ACK: reckoned to the
-    end of the read-back, on a 115,200-baud line, it left a fifth more pockets behind (random-64:
-    295 jumps between lanes in mid-trip, against the plan's 246 and 248 reckoned to the ACK)."""
-    async def main():
-        stats, events = RunStats(), EventLog(None)
-        senses = Perception(FRAME, (10, 10), OPTS, stats, lambda f, o: False)
-        senses.readiness.ready = True
-        senses.on_message(mavlink.MAVLink_local_position_ned_message(0, 0, 0, 0, 0, 0, 0))
-        out = Execution(None, FRAME, OPTS, VehicleOptions(), senses, stats, events)
-        out.missions = _SlowReadBack(senses)
-        accepted_at = []
-
-        async def on_accepted():
-            accepted_at.append(clock.now())
-        sent = await out.send(lane_mission(), on_accepted)
-        return out, sent, accepted_at
-
-    out, sent, accepted_at = lockstep.run(main())
-    assert len(accepted_at) == 1  # the caller's own check at the ACK still runs
-    assert list(out.upload_s) == [0.4] and out.typical_upload_s() == 0.4
-    # a vehicle at rest sets off only after the read-back: what it waits is the whole transfer
-    assert out.typical_transfer_s() == 0.8 and sent["vehicle_s"] == 0.8
 
 
 def test_a_join_needs_the_same_way_up_to_the_loaded_waypoint_and_beyond_if_it_is_near():
