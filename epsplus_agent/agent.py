@@ -39,7 +39,7 @@ from .events import EventLog
 from .execution import Execution
 from .gauge import Gauge
 from .geometry import Cell, GridFrame
-from .legs import Legs
+from .legs import Legs, Progress
 from .link.connection import MavConnection
 from .mission import Mission, VehicleOptions
 from .options import AgentError, AgentOptions, RunStats
@@ -164,13 +164,15 @@ class Agent:
 
     async def _fly_leg(self) -> None:
         """Follow the uploaded mission, committing steps and re-planning until the leg ends."""
-        last_progress = self.senses.vehicle_time()
+        progress = Progress(self.senses.vehicle_time(), self.frame.cell_m)
         while self.legs.steps:
             if not await self.senses.next_pose():
                 continue
             moved = self.legs.commit_reached()
             if moved:
-                last_progress = self.senses.vehicle_time()
+                progress.made(self.senses.vehicle_time())
+            elif self.legs.steps:
+                progress.closer(self.senses.vehicle_time(), self._gap_to_next_step())
             on_tail = self._on_tail()
             if on_tail and self._homebound():
                 await self._come_home()
@@ -181,11 +183,11 @@ class Agent:
                 self.stats.tail_entries += 1
                 self.events.emit("tail_entered", seq=self.telemetry.mission_seq, at=list(self.planner.position))
                 await self.replanner.replan(force=True)
-                last_progress = self.senses.vehicle_time()  # (a hold may have taken a while)
+                progress.made(self.senses.vehicle_time())  # (a hold may have taken a while)
             elif moved or self.senses.new_obstacle:
                 await self.replanner.replan()
-                last_progress = self.senses.vehicle_time()
-            elif self.senses.vehicle_time() - last_progress > self.opts.stall_timeout_s:
+                progress.made(self.senses.vehicle_time())
+            elif progress.stalled_for(self.senses.vehicle_time()) > self.opts.stall_timeout_s:
                 self.events.emit("stalled", **self._situation())
                 if self.stats.recoveries >= self.opts.max_recoveries:
                     raise AgentError(f"the vehicle made no progress for {self.opts.stall_timeout_s:.0f} s "
@@ -193,8 +195,13 @@ class Agent:
                 # the vehicle and the plan have drifted apart (it flew on while an upload was under
                 # way, or took the fail-safe tail): stop it and fly from where it is to the plan
                 self.stats.recoveries += 1
-                last_progress = self.senses.vehicle_time()
+                progress.made(self.senses.vehicle_time())
                 await self.replanner.replan(force=True)
+
+    def _gap_to_next_step(self) -> float:
+        """Metres from the vehicle to the next planned cell."""
+        pose = self.telemetry.pose
+        return math.dist((pose.north, pose.east), self.frame.cell_to_local(self.legs.steps[0].cell))
 
     def _on_tail(self) -> bool:
         mission = self.mission

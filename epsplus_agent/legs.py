@@ -24,6 +24,34 @@ from .planner.visibility import path_length
 NEAR_MISS_M = 1.0  # a planned cell the track came this near is passed, if the vehicle went on along the plan
 
 
+class Progress:
+    """When the vehicle last made progress along its leg, for the stall watch.
+
+    Progress is a committed step, or coming closer to the next planned cell than it has been
+    since (by ``by_m``). A step can be a long transit: a jump to a pocket 40 cells away, round
+    obstacles at coverage speed, takes longer than the stall timeout. Counted by commits alone,
+    such a transit was a stall: the vehicle was stopped near its goal and sent back to the cell
+    it had left (paper scenario 1, seed 19, with uploads counted to their ACK: 40 m back, docked
+    at 6 %, true).
+    """
+
+    def __init__(self, now: float, by_m: float) -> None:
+        self.since, self.by_m = now, by_m
+        self._nearest = math.inf
+
+    def made(self, now: float) -> None:
+        """A step committed (or a new mission flown from here): progress now."""
+        self.since, self._nearest = now, math.inf
+
+    def closer(self, now: float, gap_m: float) -> None:
+        """The vehicle is ``gap_m`` from the next planned cell."""
+        if gap_m < self._nearest - self.by_m:
+            self.since, self._nearest = now, gap_m
+
+    def stalled_for(self, now: float) -> float:
+        return now - self.since
+
+
 class Legs:
     """The committed planner, the leg ahead of it, and what was flown.
 

@@ -14,7 +14,7 @@ from epsplus_agent.events import EventLog
 from epsplus_agent.gauge import Gauge
 from epsplus_agent.geometry import GeoFrame, GridFrame
 from epsplus_agent.holds import hold_mission
-from epsplus_agent.legs import Legs
+from epsplus_agent.legs import Legs, Progress
 from epsplus_agent.mission import MissionSpec, VehicleOptions, Waypoint, build_mission, written_over
 from epsplus_agent.options import AgentOptions, RunStats
 from epsplus_agent.perception import Perception
@@ -361,3 +361,18 @@ def test_a_vehicle_on_its_way_home_flies_on_rather_than_back_to_the_cell_it_left
     assert not flight([(6, 4), (9, 0)], [Step((3, 6), "coverage", 35.0, True)] + home, 0.6)
     # just off the committed cell, on a way home round by (2, 1): back and the new way is shorter
     assert not flight([(2, 1), (9, 0)], home, 0.2)
+
+
+def test_a_long_transit_is_progress_while_the_vehicle_closes_in_on_the_next_cell():
+    """A step 40 cells away takes longer than the stall timeout to fly; the vehicle is not stalled
+    while it comes nearer, and is once it stops coming nearer (it has drifted off the plan)."""
+    progress = Progress(0.0, by_m=1.0)
+    for t in range(0, 200, 2):  # 0.5 m/s towards a cell 100 m away
+        progress.closer(float(t), 100.0 - 0.5 * t)
+    assert progress.stalled_for(200.0) <= 4.0  # a metre nearer every 2 s
+    for t in range(200, 400, 2):  # then it circles 10 m off and comes no nearer
+        progress.closer(float(t), 10.0 + (t % 7) * 0.1)
+    assert progress.stalled_for(400.0) > 120.0
+    progress.made(400.0)  # a committed step is progress whatever the distance
+    progress.closer(401.0, 50.0)
+    assert progress.stalled_for(402.0) <= 2.0
