@@ -367,8 +367,8 @@ def test_a_long_transit_is_progress_while_the_vehicle_closes_in_on_the_next_cell
     """A step 40 cells away takes longer than the stall timeout to fly; the vehicle is not stalled
     while it comes nearer, and is once it stops coming nearer (it has drifted off the plan)."""
     progress = Progress(0.0, by_m=1.0)
-    for t in range(0, 200, 2):  # 0.5 m/s towards a cell 100 m away
-        progress.closer(float(t), 100.0 - 0.5 * t)
+    for t in range(0, 200, 2):  # 0.5 m/s towards a cell 110 m away
+        progress.closer(float(t), 110.0 - 0.5 * t)
     assert progress.stalled_for(200.0) <= 4.0  # a metre nearer every 2 s
     for t in range(200, 400, 2):  # then it circles 10 m off and comes no nearer
         progress.closer(float(t), 10.0 + (t % 7) * 0.1)
