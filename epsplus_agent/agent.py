@@ -171,7 +171,7 @@ class Agent:
             moved = self.legs.commit_reached()
             if moved:
                 progress.made(self.senses.vehicle_time())
-            elif self.legs.steps:
+            else:  # (the steps are as the loop found them: not empty)
                 progress.closer(self.senses.vehicle_time(), self._gap_to_next_step())
             on_tail = self._on_tail()
             if on_tail and self._homebound():
