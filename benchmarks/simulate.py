@@ -16,7 +16,9 @@ from: "steps m" is the path of the cells the agent committed to, one after anoth
 (``committed_path_m`` in ``summary.json``), so "track/steps" is what flying them cost over their straight lines
 (execution: overshoot, holds, rejoins) and "steps" over "@cost m" is what its decisions cost over
 the planner's own (sensing between cells and with noise, planning ahead of the vehicle, the
-energy it believed it had). flown / @cost = track/steps x steps/@cost.
+energy it believed it had). flown / @cost = track/steps x steps/@cost. "late" is how many steps
+of each uploaded plan the vehicle flew whatever it was sent (the median): the steps its planner
+decided on readings that old (``benchmarks/late_readings.py`` prices that lag for the planner alone).
 
     python3 benchmarks/simulate.py                 # the paper's two scenarios and the four public maps
     python3 benchmarks/simulate.py --only paper    # names containing "paper"
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import tempfile
 import time
 from dataclasses import replace
@@ -79,8 +82,11 @@ def flown(cfg, world, seed: int, keep: Path | None = None) -> dict:
         t0 = time.perf_counter()
         summary = lockstep.run(simulate(cfg, world, out, None, emulator_options={"faults": noise(seed)}))
         summary["wall_s"] = time.perf_counter() - t0
-        kinds = [e["event"] for e in read_events(out.events)]
+        events = list(read_events(out.events))
+        kinds = [e["event"] for e in events]
         summary["holds"] = kinds.count("hold")
+        # steps of each uploaded plan the vehicle flew whatever it was sent: how late its readings were
+        summary["locked_median"] = statistics.median([e.get("locked", 0) for e in events if e["event"] == "plan"] or [0])
         summary["docked"] = kinds.count("docked")
     return summary
 
@@ -116,7 +122,7 @@ def main() -> None:
     rows = []
     print(f"{'scenario':18s}{'cells':>6s}{'cov %':>7s}{'flown m':>9s}{'plan m':>8s}{'ratio':>7s}{'trips':>6s}"
           f"{'plan':>5s}{'cost':>6s}{'@cost m':>8s}{'ratio':>6s}{'trips':>6s}{'steps m':>8s}{'track/steps':>12s}"
-          f"{'holds':>6s}{'/trip':>6s}{'uploads':>8s}{'coll':>5s}{'flat':>5s}{'min %':>6s}{'wall s':>8s}")
+          f"{'late':>5s}{'holds':>6s}{'/trip':>6s}{'uploads':>8s}{'coll':>5s}{'flat':>5s}{'min %':>6s}{'wall s':>8s}")
     for name, cfg, world in scenarios(args.only):
         plan = planned(cfg, world)
         for seed in range(args.seeds):
@@ -131,14 +137,14 @@ def main() -> None:
                    "learned_cost": cost, "plan_at_cost_m": at_cost["path_length_m"]["total"],
                    "ratio_at_cost": path / at_cost["path_length_m"]["total"], "plan_at_cost_trips": at_cost["trips"],
                    "steps_m": s["committed_path_m"], "track_over_steps": path / s["committed_path_m"],
-                   "holds": s["holds"], "holds_per_trip": s["holds"] / max(s["trips"], 1), "uploads": s["uploads"],
+                   "locked_median": s["locked_median"], "holds": s["holds"], "holds_per_trip": s["holds"] / max(s["trips"], 1), "uploads": s["uploads"],
                    "collisions": s["collisions"], "ran_flat": s["ran_flat"], "true_min_pct": s["true_min_battery_pct"],
                    "wall_s": s["wall_s"], "sim_time_s": s["sim_time_s"]}
             rows.append(row)
             print(f"{name:18s}{row['cells']:6d}{row['coverage_pct']:7.1f}{path:9.0f}{plan_path:8.0f}{row['ratio']:7.2f}"
                   f"{row['trips']:6d}{row['plan_trips']:5d}{cost:6.2f}{row['plan_at_cost_m']:8.0f}"
                   f"{row['ratio_at_cost']:6.2f}{row['plan_at_cost_trips']:6d}{row['steps_m']:8.0f}"
-                  f"{row['track_over_steps']:12.3f}{row['holds']:6d}{row['holds_per_trip']:6.1f}"
+                  f"{row['track_over_steps']:12.3f}{row['locked_median']:5.1f}{row['holds']:6d}{row['holds_per_trip']:6.1f}"
                   f"{row['uploads']:8d}{row['collisions']:5d}{int(row['ran_flat']):5d}{row['true_min_pct']:6.1f}"
                   f"{row['wall_s']:8.1f}", flush=True)
     if args.json:

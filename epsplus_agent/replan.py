@@ -38,6 +38,7 @@ class Replanner:
         self._set_energy = set_energy
         self._held: HoldPoint | None = None  # the vehicle waits there for the next mission
         self._plan_ms = 0.0
+        self._locked = 0  # steps of the last plan the vehicle flies whatever it is sent (its readings' lag)
         self._retreat_reason: str | None = None  # why the last plan turned home (energy, covered), if it did
 
     planner = property(lambda self: self.legs.planner)
@@ -50,6 +51,7 @@ class Replanner:
         would be this machine's load, not the agent's."""
         leg, states = self.legs.plan()
         self._plan_ms = 1000 * self.opts.plan_s_per_step * max(self.legs.looked_ahead, 1)
+        self._locked = 0
         return leg, states
 
     async def _plan_in_flight(self) -> tuple[list[Step], list[EpsilonStarPlus]]:
@@ -64,6 +66,7 @@ class Replanner:
             planned = self.legs.plan_after(k)
             if planned is not None:
                 self._plan_ms = 1000 * self.opts.plan_s_per_step * max(self.legs.looked_ahead, 1)
+                self._locked = k
                 return planned
             await self.out.stop_guided("the energy left would not take it home from the end of its leg")
         return self._plan()
@@ -167,7 +170,7 @@ class Replanner:
         self._retreat_reason = reason
         self.events.emit("plan", steps=[list(s.cell) for s in leg], segments=sorted(kinds),
                          energy_left=round(self.planner.energy_left, 2), reason="replan" if old else "new leg",
-                         plan_ms=round(self._plan_ms, 1))
+                         plan_ms=round(self._plan_ms, 1), locked=self._locked)
 
     def _log_retreat(self, leg: list[Step], turn: int, reason: str) -> None:
         """A way home, planned ahead (often a whole leg before the vehicle gets there): where it

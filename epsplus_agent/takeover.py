@@ -91,9 +91,19 @@ class InFlight:
         return self.clear(here, cell, share=0.5)
 
     def upload_reach(self, upload_s: float, segment: str) -> float:
-        """Metres the vehicle may fly while an upload of ``upload_s`` vehicle seconds goes on."""
+        """Metres the vehicle may fly while an upload of ``upload_s`` vehicle seconds goes on:
+        at the speed it was told to fly, or faster if it already does, and a quarter metre more.
+
+        Every waypoint within it is locked in (:meth:`loadable`), and the planner decides what
+        comes after on readings as old as the steps to it. With half as much again of the time
+        and half a metre more, three or four steps were locked in at a time on random-64, and
+        the planner alone with its readings that late flies a trip or two more than on time
+        (docs/architecture.md). ``upload_s`` is the slowest of the recent uploads, which already
+        holds a lost frame's retry; a vehicle that flies past the join all the same is stopped the
+        moment the mission lands (:meth:`Execution.send_in_flight`).
+        """
         speed = max(self.pose.speed, self.vehicle.speed_for(segment))
-        return speed * 1.5 * upload_s + 0.5
+        return speed * upload_s + 0.25
 
     def ahead(self) -> list[int]:
         """Item numbers of the mission's waypoints still to fly, from the one the vehicle flies to.

@@ -75,6 +75,20 @@ def test_a_join_needs_the_same_way_up_to_the_loaded_waypoint_and_beyond_if_it_is
     assert near.join(old[3:], same[3:]) is not None and near.join(old[3:], turned[3:]) is None
 
 
+def test_the_waypoints_locked_in_are_those_the_vehicle_can_reach_while_an_upload_goes_on():
+    """Uploads of 1 s at 0.5 m/s: a vehicle 1 m short of its loaded waypoint cannot load the next
+    one before the mission lands, so a plan may turn right after it; one flying faster than it
+    was told (a current behind it) may, and the plan must keep the next waypoint too. (With
+    half as much again of the slowest upload, and half a metre on top, three or four steps were
+    locked in at a time and random-64's planner decided on readings that many steps old.)"""
+    m = lane_mission()
+    old = [Step(c, "coverage", 50.0, True) for c in [(8, 0), (7, 0), (6, 0), (5, 0), (5, 1), (5, 2), (5, 3), (6, 3)]]
+    turned = old[:5] + [Step((4, 1), "coverage", 40.0, True)]   # leaves the old way after item 2's cell
+    cells = [s.cell for s in old[2:]]
+    assert in_flight(m, 2, 3.0, 0.0, cells, speed=0.5).join(old[2:], turned[2:]) is not None
+    assert in_flight(m, 2, 3.0, 0.0, cells, speed=0.9).join(old[2:], turned[2:]) is None
+
+
 def test_commits_follow_the_track_in_order_and_a_skipped_cell_goes_back():
     planner = EpsilonStarPlus(PlannerConfig(shape=(10, 10), dock=(9, 0), energy=EnergyModel(200.0, 1.0, 0.5)))
     planner.observe({(r, c) for r in range(10) for c in range(10)}, set())
